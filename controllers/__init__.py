@@ -1,0 +1,161 @@
+"""The paper's controllers as stable-baselines3 policies.
+
+Every controller has SB3's ``predict(observation, state=None, episode_start=None,
+deterministic=True) -> (action, state)`` (see :mod:`controllers.base`), so
+``stable_baselines3.common.evaluation.evaluate_policy(controller, env)`` runs it as it
+runs a trained model.
+
+=============  ===========================================  ==========================
+name           law                                          module
+=============  ===========================================  ==========================
+``pid``        PID in computed-torque form (default PID)    :mod:`controllers.pid`
+``pid_joint``  independent-joint PID (variant)              :mod:`controllers.pid`
+``ctc``        computed-torque control                      :mod:`controllers.ctc`
+``nftsmc``     NFTSMC, Appendix A (72)–(79)                 :mod:`controllers.nftsmc`
+``ismc``       ISMC, Section III (16)–(21)                  :mod:`controllers.ismc`
+``fismc``      FISMC, Section IV-A (24)–(30), (60)          :mod:`controllers.fismc`
+``fismc_do``   FISMC-DO, Section IV-B (34), (45)            :mod:`controllers.fismc_do`
+``afismc_do``  AFISMC-DO, Sections IV-C–D (42)–(60)         :mod:`controllers.afismc_do`
+=============  ===========================================  ==========================
+
+Example
+-------
+>>> import controllers
+>>> c = controllers.make_controller("ctc", None, active_joints=3, control_dt=1e-3)
+>>> c.predict([0.0] * 15)[0].shape
+(3,)
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from .afismc_do import AFISMCDO
+from .base import Controller, split_observation
+from .ctc import CTC
+from .fismc import FISMC
+from .fismc_do import FISMCDO
+from .ismc import ISMC
+from .nftsmc import NFTSMC
+from .pid import PID, JointPID
+
+__all__ = [
+    "AFISMCDO",
+    "CTC",
+    "Controller",
+    "FISMC",
+    "FISMCDO",
+    "ISMC",
+    "JointPID",
+    "NFTSMC",
+    "PID",
+    "TUNED_PARAMS_PATH",
+    "available",
+    "controller_class",
+    "make_controller",
+    "split_observation",
+]
+
+_REGISTRY: dict[str, type[Controller]] = {
+    cls.name: cls for cls in (PID, JointPID, CTC, NFTSMC, ISMC, FISMC, FISMCDO, AFISMCDO)
+}
+
+#: Tuned parameter sets, ``{controller name: {parameter: value}}`` (written by the tuning issue).
+TUNED_PARAMS_PATH = Path(__file__).resolve().parent / "tuned_params.json"
+
+
+def available() -> list[str]:
+    """Names accepted by :func:`make_controller`, in the paper's order of presentation."""
+    return list(_REGISTRY)
+
+
+def controller_class(name: str) -> type[Controller]:
+    """The class registered under ``name``; ValueError listing the names otherwise."""
+    try:
+        return _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"Unknown controller {name!r}. Available: {available()}") from None
+
+
+def _env_attr(env: Any, attr: str) -> Any:
+    """``attr`` of a gymnasium env (via ``unwrapped``) or of an SB3 VecEnv (``get_attr``)."""
+    unwrapped = getattr(env, "unwrapped", None)
+    if unwrapped is not None and hasattr(unwrapped, attr):
+        return getattr(unwrapped, attr)
+    get_attr = getattr(env, "get_attr", None)
+    if get_attr is not None:
+        values = get_attr(attr)
+        if len(set(map(repr, values))) > 1:
+            raise ValueError(f"The envs of the VecEnv disagree on {attr}: {values}")
+        return values[0]
+    raise ValueError(f"Cannot read {attr!r} from {type(env).__name__}; pass {attr}= explicitly")
+
+
+def _load_tuned(name: str) -> dict[str, Any]:
+    if not TUNED_PARAMS_PATH.exists():
+        raise FileNotFoundError(
+            f"params='tuned' needs {TUNED_PARAMS_PATH}, which does not exist yet (it is written by the tuning step); "
+            "use params='paper' or pass a dict"
+        )
+    table = json.loads(TUNED_PARAMS_PATH.read_text())
+    if name not in table:
+        raise ValueError(f"{TUNED_PARAMS_PATH} has no entry for {name!r}; it has {sorted(table)}")
+    return dict(table[name])
+
+
+def make_controller(
+    name: str,
+    env: Any = None,
+    *,
+    params: str | dict[str, Any] | None = "paper",
+    active_joints: int | None = None,
+    control_dt: float | None = None,
+    **overrides: Any,
+) -> Controller:
+    """Build controller ``name`` for ``env``.
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`available`.
+    env : gymnasium.Env or stable_baselines3 VecEnv, optional
+        Source of ``active_joints`` and ``control_dt`` (``env.unwrapped`` or
+        ``env.get_attr``) and of the observation size, checked against ``5 n``.
+    params : {"paper", "tuned"}, dict or None
+        ``"paper"``/None: Table I defaults; ``"tuned"``: the entry of
+        ``controllers/tuned_params.json``; a dict: overrides of the defaults.
+    active_joints, control_dt : optional
+        Override (or, without ``env``, give) the env's values.
+    **overrides
+        Parameter values, applied last (validated; see the controller's ``PARAMETERS``),
+        plus ``payload_kg`` / ``inertia_scale`` for a deliberate nominal-model error.
+
+    Returns
+    -------
+    Controller
+    """
+    cls = controller_class(name)
+    if params is None or (isinstance(params, str) and params == "paper"):
+        values: dict[str, Any] = {}
+    elif isinstance(params, str) and params == "tuned":
+        values = _load_tuned(name)
+    elif isinstance(params, dict):
+        values = dict(params)
+    else:
+        raise ValueError(f"params must be 'paper', 'tuned', a dict or None, found {params!r}")
+    values.update(overrides)
+    if env is not None:
+        if active_joints is None:
+            active_joints = int(_env_attr(env, "active_joints"))
+        if control_dt is None:
+            control_dt = float(_env_attr(env, "control_dt"))
+        shape = getattr(getattr(env, "observation_space", None), "shape", None)
+        if shape is not None and tuple(shape)[-1:] != (5 * active_joints,):
+            raise ValueError(
+                f"Observation layout mismatch. Expected (5 x {active_joints},) = ({5 * active_joints},), found {shape}"
+            )
+    if active_joints is None or control_dt is None:
+        raise ValueError("Without an env, pass active_joints= and control_dt= explicitly")
+    return cls(active_joints=active_joints, control_dt=control_dt, **values)

@@ -1,0 +1,107 @@
+"""FISMC: fuzzy integral sliding mode control, Section IV-A, (24)–(30), with FLS law (60).
+
+Builds on :class:`~controllers.ismc.ISMC` by approximating ``δ`` with a FLS (24)::
+
+    δ = Wᵀψ(Z) + ζ,   Z = [x1, x2, u_f],   u_f = H_L(s) u                  (24)–(25)
+    Σ = f + Ŵᵀψ(Z) + λė − ẍ_d
+    σ = s − s(0) − ∫₀ᵗ (Λu0 + Σ) dt                                       (27)
+    u = u0 + u_s,  u_s = −Λ⁻¹ (ϑ + ν) sign(σ),  ‖ζ + Ξ‖ ≤ ϑ               (29)–(30)
+    u0 = Λ⁻¹(−f − Ŵᵀψ(Z) + α̇1 − e1 − K2 e2)       ((59) without the DO term)
+    dŴ_i/dt = Γ_i [e2_i ψ_i(Z) − 2γ Ŵ_i]                                   (60)
+
+Choices: the FLS rule base (per joint, 729 product rules) and the Butterworth filter
+(2nd order, 20 Hz, one-sample delay) are documented in :mod:`controllers.fuzzy` and
+:mod:`controllers.filters`.  The paper states (27) with ``W`` but (60) adapts ``Ŵ``; we
+use ``Ŵ`` everywhere (the only implementable reading).  ``Ŵ(0) = 0``, ``u_f(0) = 0``.
+The integrand of (27) reduces exactly to that of (18) (the FLS term cancels with u0's).
+
+Parameters (defaults: Table I's AFISMC-DO values where they exist):
+
+=========================  =======  ==================================================
+name                       default  meaning
+=========================  =======  ==================================================
+lam, K1, K2                5, 3, 3  as ISMC
+vartheta                   5        ϑ, bound on ‖ζ + Ξ‖ (30), rad/s² (our choice)
+nu                         0.1      ν of (30), rad/s²
+Gamma                      2        Γ_i of (60) (per joint)
+gamma                      1        γ of (60) (leakage)
+u_filter_cutoff_hz         20       cut-off of the Butterworth H_L (25), Hz
+=========================  =======  ==================================================
+
+Signals: ``sigma``, ``s``, ``u0``, ``us``, ``fls_output`` (Ŵᵀψ(Z), rad/s²), ``u_f`` (N m).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from .base import ParamSpec
+from .filters import ButterworthLowPass
+from .fuzzy import FuzzyApproximator
+from .ismc import ISMC
+
+__all__ = ["FISMC"]
+
+_FLS_PARAMS = {
+    "Gamma": ParamSpec(2.0, "gain", "adaptation rate Γ_i of the FLS law (60)"),
+    "gamma": ParamSpec(1.0, "pos0", "leakage γ of the FLS law (60)"),
+    "u_filter_cutoff_hz": ParamSpec(20.0, "pos", "cut-off of the Butterworth LPF H_L(s) of (25), Hz"),
+}
+
+
+class FISMC(ISMC):
+    """ISMC + adaptive FLS approximation of δ (Section IV-A)."""
+
+    name: ClassVar[str] = "fismc"
+    PARAMETERS: ClassVar[dict[str, ParamSpec]] = {
+        "lam": ISMC.PARAMETERS["lam"],
+        "K1": ISMC.PARAMETERS["K1"],
+        "K2": ISMC.PARAMETERS["K2"],
+        "vartheta": ParamSpec(5.0, "gain0", "ϑ, bound on the FLS error + disturbance (30), rad/s²"),
+        "nu": ISMC.PARAMETERS["nu"],
+        **_FLS_PARAMS,
+    }
+    SIGNALS: ClassVar[tuple[str, ...]] = ISMC.SIGNALS + ("fls_output", "u_f")
+    USE_FLS: ClassVar[bool] = True
+
+    def _check_params(self, p) -> None:
+        super()._check_params(p)
+        if not p["u_filter_cutoff_hz"] < 0.5 / self.dt:
+            raise ValueError(
+                f"u_filter_cutoff_hz must be below the Nyquist frequency {0.5 / self.dt} Hz, "
+                f"found {p['u_filter_cutoff_hz']}"
+            )
+
+    def _make_parts(self, batch: int) -> None:
+        super()._make_parts(batch)
+        p = self.params
+        self.fls = FuzzyApproximator(p["Gamma"], p["gamma"], self.dt, batch, self.n)
+        self.u_filter = ButterworthLowPass(p["u_filter_cutoff_hz"], self.dt, (batch, self.n))
+        self._Z = np.zeros((batch, self.n, 3))
+
+    def _reset_parts(self, mask) -> None:
+        super()._reset_parts(mask)
+        self.fls.reset(mask)
+        self.u_filter.reset(mask, 0.0)
+
+    def _fls(self, q, qd):
+        Z = self._Z
+        Z[..., 0] = q
+        Z[..., 1] = qd
+        Z[..., 2] = self.u_filter.output  # u_f: filter of u[0..k-1] (no algebraic loop)
+        return self.fls.output(Z)
+
+    def _switching(self, sigma):
+        return (self.params["vartheta"] + self.params["nu"]) * np.sign(sigma)  # (30)
+
+    def _advance_parts(self, *, sigma, e2, u, a_total) -> None:
+        super()._advance_parts(sigma=sigma, e2=e2, u=u, a_total=a_total)
+        self.fls.update(e2)  # (60)
+        self.u_filter.step(u)  # (25)
+
+    def _extra_signals(self, fls, dhat) -> None:
+        super()._extra_signals(fls, dhat)
+        self._signals["fls_output"] = fls
+        self._signals["u_f"] = self._Z[..., 2]

@@ -1,0 +1,151 @@
+"""ISMC: integral sliding mode control of Section III, (16)–(21).
+
+Also the common machinery of the ISMC family (FISMC → FISMC-DO → AFISMC-DO, which
+subclass :class:`ISMC` the way Sections III–IV build on each other).
+
+Equations (``e = q − q_d``; ``Λ = M⁻¹``, ``f = M⁻¹(−C q̇ − G)``, so ``Λ⁻¹(·) = M(·)``)::
+
+    s = ė + λ e                                                        (16)
+    σ = s − s(0) − ∫₀ᵗ (Λu0 + f + λė − ẍ_d) dt                           (18)
+    u = u0 + u_s                                                       (20)
+    u_s = −Λ⁻¹ (ρ + ν) sign(σ)                                         (21)
+
+Nominal law u0 (our choice, as issue 3 asks): the backstepping law (59) without its FLS
+and DO terms, ``e1 = e``, ``α1 = −K1 e1 + q̇_d`` (54), ``e2 = q̇ − α1`` (52)::
+
+    u0 = Λ⁻¹ (−f + α̇1 − e1 − K2 e2),   α̇1 = −K1 ė + q̈_d
+
+which gives the nominal error dynamics ``ë + (K1 + K2) ė + (I + K2 K1) e = 0``.
+
+Implementation notes (exact algebra, not approximations):
+
+* ``u0 = M a0 + (C q̇ + G)`` with ``a0 = α̇1 − e1 − K2 e2``; no matrix inverse is needed.
+* the integrand of (18) is ``Λu0 + f + λė − ẍ_d = a0 + λė − ẍ_d``; it is accumulated by
+  explicit Euler, ``σ[k] = s[k] − s[0] − dt Σ_{j<k} (a0 + λė − ẍ_d)[j]``.
+
+Parameters (Table I has no ISMC row; we reuse AFISMC-DO's λ, K1, K2):
+
+=========  =======  ============================================================
+name       default  meaning
+=========  =======  ============================================================
+lam        5        λ of the surface (16), 1/s
+K1         3        backstepping gain (54), 1/s (scalar, (n,) or diagonal)
+K2         3        backstepping gain (59), 1/s
+rho        10       known bound ρ on ‖Υ‖ = ‖δ + Ξ‖, rad/s² (our choice: above the
+                    friction + load of (68)–(69), ≈ 4 rad/s², and the joint-1 bias
+                    fault of (71), ≈ 46 N m / 3.6 kg m²)
+nu         0.1      ν of (21), rad/s²
+=========  =======  ============================================================
+
+Signals: ``sigma``, ``s``, ``u0``, ``us`` (N m).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from .base import Controller, ParamSpec
+
+__all__ = ["ISMC"]
+
+
+class ISMC(Controller):
+    """Integral sliding mode control (16)–(21) with the backstepping nominal law.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> c = ISMC(active_joints=3, control_dt=1e-3)
+    >>> action, _ = c.predict(np.zeros(15))
+    >>> action.shape
+    (3,)
+    """
+
+    name: ClassVar[str] = "ismc"
+    PARAMETERS: ClassVar[dict[str, ParamSpec]] = {
+        "lam": ParamSpec(5.0, "gain", "λ of the sliding surface s = ė + λe (16), 1/s"),
+        "K1": ParamSpec(3.0, "gain", "backstepping gain K1 (54), 1/s"),
+        "K2": ParamSpec(3.0, "gain", "backstepping gain K2 (59), 1/s"),
+        "rho": ParamSpec(10.0, "gain0", "known bound ρ of the lumped uncertainty (21), rad/s²"),
+        "nu": ParamSpec(0.1, "gain0", "ν of (21), rad/s²"),
+    }
+    SIGNALS: ClassVar[tuple[str, ...]] = ("sigma", "s", "u0", "us")
+    USE_FLS: ClassVar[bool] = False
+    USE_DO: ClassVar[bool] = False
+
+    # -- state --------------------------------------------------------------------
+    def _allocate(self, batch: int) -> None:
+        n = self.n
+        self._M = np.zeros((batch, n, n))
+        self._b = np.zeros((batch, n))
+        self._s0 = np.zeros((batch, n))
+        self._integral = np.zeros((batch, n))
+        self._fresh = np.ones(batch, dtype=bool)
+        self._zeros = np.zeros((batch, n))
+        self._make_parts(batch)
+
+    def _make_parts(self, batch: int) -> None:
+        """Build the FLS / DO / switching pieces (subclasses extend)."""
+
+    def _reset_envs(self, mask: np.ndarray) -> None:
+        self._fresh[mask] = True
+        self._integral[mask] = 0.0
+        self._reset_parts(mask)
+
+    def _reset_parts(self, mask: np.ndarray) -> None:
+        """Reset the pieces that do not need ``s(0)``."""
+
+    def _start_parts(self, mask: np.ndarray, s: np.ndarray) -> None:
+        """Initialise pieces that need the first ``s`` (the DO's ``p(0)``)."""
+
+    # -- hooks -------------------------------------------------------------------------
+    def _fls(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """``Ŵᵀψ(Z)`` (acceleration, ``(batch, n)``); 0 without FLS."""
+        return self._zeros
+
+    def _disturbance(self, s: np.ndarray) -> np.ndarray:
+        """``Δ̂`` (acceleration); 0 without DO."""
+        return self._zeros
+
+    def _switching(self, sigma: np.ndarray) -> np.ndarray:
+        """``v`` with ``u_s = −M v``: here ``(ρ + ν) sign σ`` (21)."""
+        return (self.params["rho"] + self.params["nu"]) * np.sign(sigma)
+
+    def _advance_parts(self, *, sigma, e2, u, a_total) -> None:
+        """Advance FLS / DO / switching states (subclasses)."""
+
+    # -- the law -----------------------------------------------------------------------
+    def _compute(self, q, qd, q_d, qd_d, qdd_d):
+        p = self.params
+        lam, K1, K2 = p["lam"], p["K1"], p["K2"]
+        M, b = self.nominal.dynamics(q, qd, self._M, self._b)
+        e = q - q_d  # e1 (52)
+        ed = qd - qd_d
+        s = ed + lam * e  # (16)
+        if self._fresh.any():
+            mask = self._fresh
+            self._s0[mask] = s[mask]
+            self._start_parts(mask.copy(), s)
+            self._fresh[:] = False
+        fls = self._fls(q, qd)
+        dhat = self._disturbance(s)
+        e2 = ed + K1 * e  # e2 = q̇ − α1, α1 = −K1 e1 + q̇_d (52), (54)
+        a_nom = -K1 * ed + qdd_d - e - K2 * e2  # α̇1 − e1 − K2 e2
+        a0 = a_nom - fls - dhat  # Λu0 + f, from (59)
+        sigma = s - self._s0 - self._integral  # (18) / (27) / (42)
+        v = self._switching(sigma)  # u_s = −Λ⁻¹ v
+        u0 = np.einsum("bij,bj->bi", M, a0) + b
+        us = -np.einsum("bij,bj->bi", M, v)
+        u = u0 + us
+        # integrand Λu0 + Π = α̇1 − e1 − K2 e2 + λė − ẍ_d  (FLS and DO terms cancel)
+        self._integral += self.dt * (a_nom + lam * ed - qdd_d)
+        # Γ̂ + Δ̂ of (34) = Λu + f + Ŵᵀψ + λė − ẍ_d + Δ̂ = a_nom − v + λė − ẍ_d
+        self._advance_parts(sigma=sigma, e2=e2, u=u, a_total=a_nom - v + lam * ed - qdd_d)
+        self._signals = {"sigma": sigma, "s": s, "u0": u0, "us": us}
+        self._extra_signals(fls, dhat)
+        return u
+
+    def _extra_signals(self, fls, dhat) -> None:
+        """Add subclass signals to ``self._signals``."""

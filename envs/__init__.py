@@ -1,0 +1,63 @@
+"""PUMA 560 fault-tolerant-control envs for Gymnasium.
+
+``import envs`` registers:
+
+* ``Puma560-v0``: the paper's normal operation, friction (68) and load disturbance (69);
+* ``Puma560Fault-v0``: the same plus the faults (71).
+
+Example:
+    >>> import gymnasium as gym, envs
+    >>> env = gym.make("Puma560Fault-v0")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape
+    (15,)
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from .effects import make_disturbance, make_fault, paper_disturbances, paper_faults, time_profile
+from .model import JOINT_NAMES, MODEL_PATH, load_model
+from .puma560_env import (
+    GENEROUS_TORQUE_LIMITS,
+    PUMA_TORQUE_LIMITS,
+    Puma560Env,
+    observation_slices,
+    split_observation,
+)
+from .reference import PaperReference
+from .scenarios import ScenarioSampler, scenario_id
+from .wrappers import DisturbanceWrapper, FaultWrapper, RandomScenarioWrapper
+
+__all__ = [
+    "Puma560Env",
+    "FaultWrapper",
+    "DisturbanceWrapper",
+    "RandomScenarioWrapper",
+    "ScenarioSampler",
+    "PaperReference",
+    "split_observation",
+    "observation_slices",
+    "make_fault",
+    "make_disturbance",
+    "paper_faults",
+    "paper_disturbances",
+    "time_profile",
+    "scenario_id",
+    "load_model",
+    "MODEL_PATH",
+    "JOINT_NAMES",
+    "PUMA_TORQUE_LIMITS",
+    "GENEROUS_TORQUE_LIMITS",
+    "ENV_IDS",
+]
+
+#: id -> the gym.make kwargs that define it
+ENV_IDS = {
+    "Puma560-v0": {"friction": "paper", "disturbances": "paper", "faults": None},
+    "Puma560Fault-v0": {"friction": "paper", "disturbances": "paper", "faults": "paper"},
+}
+
+for _id, _kwargs in ENV_IDS.items():
+    if _id not in registry:
+        # No max_episode_steps: the env truncates itself at `duration`.
+        register(id=_id, entry_point="envs.puma560_env:Puma560Env", kwargs=dict(_kwargs))

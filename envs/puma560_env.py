@@ -1,0 +1,537 @@
+"""The PUMA 560 trajectory-tracking env with faults and disturbances."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen by default; must precede `import mujoco`
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from .effects import paper_disturbances, paper_faults
+from .host import EffectHost
+from .model import JOINT_LIMITS, JOINT_NAMES, load_model
+from .reference import make_reference
+
+__all__ = ["Puma560Env", "PUMA_TORQUE_LIMITS", "GENEROUS_TORQUE_LIMITS", "split_observation", "observation_slices"]
+
+#: Approximate continuous joint-torque limits of the real PUMA 560 (N*m), as commonly
+#: quoted in the trajectory-planning literature from Unimation's motor and gear data.
+PUMA_TORQUE_LIMITS = np.array([97.6, 186.4, 89.4, 24.2, 20.1, 21.3])
+PUMA_TORQUE_LIMITS.flags.writeable = False
+
+#: The default action bound: 10x the PUMA limits.  The paper has no input limits
+#: (Section VI); these are far above any torque its Fig. 8 shows.
+GENEROUS_TORQUE_LIMITS = 10.0 * PUMA_TORQUE_LIMITS
+GENEROUS_TORQUE_LIMITS.flags.writeable = False
+
+_FIELDS = ("q", "qd", "q_d", "qd_d", "qdd_d")
+
+
+def observation_slices(n: int) -> dict[str, slice]:
+    """Slices of the observation ``[q, qd, q_d, qd_d, qdd_d]`` for ``n`` joints."""
+    return {name: slice(i * n, (i + 1) * n) for i, name in enumerate(_FIELDS)}
+
+
+def split_observation(obs: np.ndarray, n: int | None = None) -> dict[str, np.ndarray]:
+    """Split an observation (``(5n,)`` or batched ``(batch, 5n)``) into its fields.
+
+    Returns views with keys ``q, qd, q_d, qd_d, qdd_d``.
+    """
+    obs = np.asarray(obs)
+    if n is None:
+        if obs.shape[-1] % 5:
+            raise ValueError(f"observation length must be 5 * n_joints, got {obs.shape[-1]}")
+        n = obs.shape[-1] // 5
+    if obs.shape[-1] != 5 * n:
+        raise ValueError(f"observation length must be {5 * n} for {n} joints, got {obs.shape[-1]}")
+    return {name: obs[..., s] for name, s in observation_slices(n).items()}
+
+
+def _bool_arg(value: Any, name: str) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def _positive(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a positive number, got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return value
+
+
+def _nonnegative(value: Any, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a non-negative number, got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a non-negative finite number, got {value!r}")
+    return value
+
+
+class Puma560Env(EffectHost, gym.Env):
+    r"""Joint-space trajectory tracking of a PUMA 560 with actuator faults and disturbances.
+
+    The plant is ``models/puma560.xml`` in MuJoCo (dynamics equal to the Robotics
+    Toolbox's Puma560 to 1e-6).  The paper's task (Section V of Van, Ge & Ceglarek,
+    *AFISMC-DO*) is the default: joints 1-3 are actuated and joints 4-6 are removed
+    from the model (held at 0 exactly).  The plant is (1) with the fault at the
+    actuator, (6): ``M qdd + C qd + G = tau_c - F(q, qd) - tau_d``.
+
+    ## Action space
+
+    ``Box(-limit, limit, (n,), float64)``: joint torques in N*m, n = ``active_joints``.
+
+    | index | joint  | unit | range (default ``"generous"``) | range (``"puma"``) |
+    |-------|--------|------|--------------------------------|--------------------|
+    | 0     | joint1 | N*m  | +-976                          | +-97.6             |
+    | 1     | joint2 | N*m  | +-1864                         | +-186.4            |
+    | 2     | joint3 | N*m  | +-894                          | +-89.4             |
+    | 3-5   | joint4-6 (``active_joints=6``) | N*m | +-242, +-201, +-213 | +-24.2, +-20.1, +-21.3 |
+
+    ``"puma"`` is the approximate torque capacity of the real arm (literature values);
+    ``"generous"`` (10x) is the default since the paper has no input limits.  Any
+    array of n positive limits is accepted.  Out-of-range actions are clipped, as an
+    actuator saturates, and counted in ``info["action_clipped"]``.  A NaN/inf action
+    or one of the wrong shape raises ``ValueError``.
+
+    ## Observation space
+
+    ``Box(-inf, inf, (5n,), float64)``, laid out as ``[q, qd, q_d, qd_d, qdd_d]``
+    (see :func:`split_observation`):
+
+    | slice      | field  | meaning                       | unit    |
+    |------------|--------|-------------------------------|---------|
+    | 0:n        | q      | joint positions               | rad     |
+    | n:2n       | qd     | joint velocities              | rad/s   |
+    | 2n:3n      | q_d    | reference position at t       | rad     |
+    | 3n:4n      | qd_d   | reference velocity            | rad/s   |
+    | 4n:5n      | qdd_d  | reference acceleration        | rad/s^2 |
+
+    Friction, disturbance and fault torques are never observed; they are in ``info``.
+
+    ## Reward
+
+    ``r = -(tracking_weight * sum(e**2) + torque_weight * sum((tau / tau_puma)**2))``
+    with ``e = q - q_d`` after the step and ``tau`` the applied command (after clipping),
+    normalised by the PUMA limits.  Defaults: ``tracking_weight = 100`` (1/rad^2),
+    ``torque_weight = 1e-3``.  The two terms are ``info["reward_tracking"]`` and
+    ``info["reward_torque"]``.
+
+    ## Starting state
+
+    On the reference, ``q(0) = q_d(0)``, ``qd(0) = qd_d(0)``, as in the paper's runs,
+    plus optional Gaussian noise of std ``init_qpos_noise`` (rad) and
+    ``init_qvel_noise`` (rad/s) from ``np_random`` (off by default).
+
+    ## Episode end
+
+    * Truncation at ``duration`` s (40 by default: the faults of (71) come at 20 s and 30 s).
+    * Termination with ``info["diverged"] = True`` if the simulation diverges:
+      MuJoCo's bad-acceleration warning, a non-finite state, a joint speed above
+      ``divergence_velocity`` (rad/s) or a joint more than pi past its limit.  The
+      observation is never NaN: on divergence the last finite one is returned.
+
+    ## Info
+
+    ``t`` (s), ``tracking_error`` (rad, q - q_d), ``commanded_torque`` (the clipped
+    action), ``applied_torque`` (after the actuator faults), ``fault_torque``
+    (applied - commanded), ``friction_torque`` and ``disturbance_torque`` (the
+    generalised torques the plant received: ``-F`` and ``-tau_d`` etc.), all N*m and
+    averaged over the physics sub-steps of the control period; ``fault_active``
+    (bool per joint), ``fault_profile`` (gamma(t) of (4), per joint), ``action_clipped``
+    (joints clipped this step), ``diverged``, ``reward_tracking``, ``reward_torque``.
+
+    ## Arguments
+
+    | argument           | default          | meaning |
+    |--------------------|------------------|---------|
+    | active_joints      | 3                | 3 (paper task) or 6 (full arm) |
+    | control_dt         | 0.001            | control period, s |
+    | physics_dt         | None             | physics step, s (None: control_dt); must divide control_dt |
+    | duration           | 40.0             | episode length, s |
+    | reference          | "paper"          | (70) read as cos(pi t/5); "literal" for cos(t/(5 pi)); or a callable |
+    | friction           | "paper"          | None, "paper" (68), "toolbox" (viscous+Coulomb), spec dict |
+    | disturbances       | "paper"          | None, "paper" (the load (69)), or a list of specs |
+    | faults             | None             | None, "paper" (71), or a list of fault specs |
+    | action_limits      | "generous"       | "generous", "puma" or an array of n limits (N*m) |
+    | joint_limits       | False            | enforce the toolbox joint ranges (the paper's q2 reference goes to -1 rad, past -45 deg) |
+    | init_qpos_noise    | 0.0              | rad |
+    | init_qvel_noise    | 0.0              | rad/s |
+    | tracking_weight    | 100.0            | reward weight |
+    | torque_weight      | 0.001            | reward weight |
+    | divergence_velocity| 50.0             | rad/s |
+    | render_mode        | None             | None or "rgb_array" (offscreen; MUJOCO_GL defaults to egl) |
+    | width, height      | 480, 480         | frame size, pixels |
+    | camera             | "front"          | a camera name of the model, or None for the free camera |
+
+    ## Registered ids
+
+    * ``Puma560-v0``: friction (68) and load disturbance (69), no faults.
+    * ``Puma560Fault-v0``: the same plus the faults (71).
+
+    ## Version history
+
+    * v0: initial release.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        *,
+        active_joints: int = 3,
+        control_dt: float = 1e-3,
+        physics_dt: float | None = None,
+        duration: float = 40.0,
+        reference: Any = "paper",
+        friction: Any = "paper",
+        disturbances: Any = "paper",
+        faults: Any = None,
+        action_limits: Any = "generous",
+        joint_limits: bool = False,
+        init_qpos_noise: float = 0.0,
+        init_qvel_noise: float = 0.0,
+        tracking_weight: float = 100.0,
+        torque_weight: float = 1e-3,
+        divergence_velocity: float = 50.0,
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 480,
+        camera: str | None = "front",
+    ):
+        if isinstance(active_joints, bool) or active_joints not in (3, 6):
+            raise ValueError(f"active_joints must be 3 or 6, got {active_joints!r}")
+        n = int(active_joints)
+        self.active_joints = n
+        self.control_dt = _positive(control_dt, "control_dt")
+        self.physics_dt = self.control_dt if physics_dt is None else _positive(physics_dt, "physics_dt")
+        if self.physics_dt > self.control_dt * (1 + 1e-12):
+            raise ValueError(f"physics_dt ({self.physics_dt}) must not exceed control_dt ({self.control_dt})")
+        ratio = self.control_dt / self.physics_dt
+        self.n_substeps = int(round(ratio))
+        if abs(ratio - self.n_substeps) > 1e-9 * ratio:
+            raise ValueError(f"physics_dt ({self.physics_dt}) must divide control_dt ({self.control_dt}) exactly")
+        self.duration = _positive(duration, "duration")
+        self.max_steps = int(round(self.duration / self.control_dt))
+        if self.max_steps < 1:
+            raise ValueError(f"duration ({duration}) must be at least one control period ({self.control_dt})")
+        self.joint_limits = _bool_arg(joint_limits, "joint_limits")
+        self.init_qpos_noise = _nonnegative(init_qpos_noise, "init_qpos_noise")
+        self.init_qvel_noise = _nonnegative(init_qvel_noise, "init_qvel_noise")
+        self.tracking_weight = _nonnegative(tracking_weight, "tracking_weight")
+        self.torque_weight = _nonnegative(torque_weight, "torque_weight")
+        self.divergence_velocity = _positive(divergence_velocity, "divergence_velocity")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        if isinstance(width, bool) or not isinstance(width, (int, np.integer)) or width < 16:
+            raise ValueError(f"width must be an integer >= 16 pixels, got {width!r}")
+        if isinstance(height, bool) or not isinstance(height, (int, np.integer)) or height < 16:
+            raise ValueError(f"height must be an integer >= 16 pixels, got {height!r}")
+        self.width, self.height = int(width), int(height)
+
+        # -- plant
+        self.model = load_model(n, timestep=self.physics_dt, joint_limits=self.joint_limits)
+        self.data = mujoco.MjData(self.model)
+        if camera is not None and mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+            raise ValueError(f"camera must be a camera of the model or None, got {camera!r}")
+        self.camera = camera
+        self._flange = self.model.body("link6").id
+        self._nominal_flange = (
+            float(self.model.body_mass[self._flange]),
+            self.model.body_ipos[self._flange].copy(),
+            self.model.body_inertia[self._flange].copy(),
+        )
+        self.reference = make_reference(reference, n)
+
+        # -- effects
+        if isinstance(disturbances, str):
+            if disturbances != "paper":
+                raise ValueError(f"disturbances must be None, 'paper' or a list of specs, got {disturbances!r}")
+            disturbances = paper_disturbances()
+        if isinstance(faults, str):
+            if faults != "paper":
+                raise ValueError(f"faults must be None, 'paper' or a list of fault specs, got {faults!r}")
+            faults = paper_faults()
+        for name, value in (("disturbances", disturbances), ("faults", faults)):
+            if value is not None and (isinstance(value, (dict, str)) or not isinstance(value, Sequence)):
+                raise ValueError(f"{name} must be None, 'paper' or a list of specs, got {value!r}")
+        self._init_effects(n, friction=friction, disturbances=disturbances or (), faults=faults or ())
+
+        # -- spaces
+        if isinstance(action_limits, str):
+            if action_limits not in ("generous", "puma"):
+                raise ValueError(f"action_limits must be 'generous', 'puma' or {n} positive numbers, got {action_limits!r}")
+            limits = (GENEROUS_TORQUE_LIMITS if action_limits == "generous" else PUMA_TORQUE_LIMITS)[:n]
+        else:
+            limits = np.asarray(action_limits, dtype=np.float64)
+            if limits.shape != (n,) or not np.all(np.isfinite(limits)) or not np.all(limits > 0):
+                raise ValueError(
+                    f"action_limits must be 'generous', 'puma' or {n} positive finite numbers (N*m), got {action_limits!r}"
+                )
+        self.action_limits = np.array(limits, dtype=np.float64)
+        self.action_space = spaces.Box(-self.action_limits, self.action_limits, dtype=np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(5 * n,), dtype=np.float64)
+        self._hi = self.action_limits.tolist()
+        self._hi_min = min(self._hi)
+        self._torque_scale = [1.0 / (x * x) for x in PUMA_TORQUE_LIMITS[:n]]
+        self._q_lo = (JOINT_LIMITS[:n, 0] - math.pi).tolist()
+        self._q_hi = (JOINT_LIMITS[:n, 1] + math.pi).tolist()
+        self._zeros = [0.0] * n
+        self._divergence_reward = -self.tracking_weight * 10.0 * n
+        self._time_tolerance = 0.5 * self.physics_dt
+
+        self._renderer: mujoco.Renderer | None = None
+        self._step_count = 0
+        self._last_obs: np.ndarray | None = None
+        self._payload_pending: list = []
+
+    # ------------------------------------------------------------------ gym API
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        self._restore_plant()
+        self._reset_effects(self.np_random, self.physics_dt, self.max_steps * self.n_substeps)
+        q_d, qd_d, _ = self.reference(0.0)
+        q0 = np.asarray(q_d, dtype=np.float64)
+        qd0 = np.asarray(qd_d, dtype=np.float64)
+        if self.init_qpos_noise:
+            q0 = q0 + self.init_qpos_noise * self.np_random.standard_normal(self.active_joints)
+        if self.init_qvel_noise:
+            qd0 = qd0 + self.init_qvel_noise * self.np_random.standard_normal(self.active_joints)
+        d.qpos[:] = q0
+        d.qvel[:] = qd0
+        mujoco.mj_forward(m, d)
+        self._step_count = 0
+        self._payload_pending = sorted(self._payloads, key=lambda p: p.onset)
+        self._apply_due_payloads(0.0)
+        obs = self._observation(0.0)
+        self._last_obs = obs
+        profile = np.array(self._fault_profile(0.0))
+        n = self.active_joints
+        info = {"t": 0.0, "tracking_error": obs[:n] - obs[2 * n : 3 * n],
+                "fault_profile": profile, "fault_active": profile > 0.0, "diverged": False}
+        return obs, info
+
+    def step(self, action):
+        if self._last_obs is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        n = self.active_joints
+        tau_cmd, n_clipped = self._check_action(action)
+        m, d = self.model, self.data
+        faults, disturbances, friction = self._faults, self._disturbances, self._friction
+        n_sub = self.n_substeps
+        qfrc = d.qfrc_applied
+        mj_step = mujoco.mj_step
+        zeros = self._zeros
+        for k in range(n_sub):
+            t = d.time
+            if self._payload_pending:
+                self._apply_due_payloads(t)
+            q = d.qpos.tolist()
+            qd = d.qvel.tolist()
+            tau = tau_cmd.copy()
+            for f in faults:
+                f.apply(t, q, qd, tau)
+            fr = zeros.copy()
+            if friction is not None:
+                friction.torque(t, q, qd, fr)
+            dist = zeros.copy()
+            for dd in disturbances:
+                dd.torque(t, q, qd, dist)
+            # The motors have gear 1, so the applied torque tau_c and the external
+            # torques enter as one generalised force (one write instead of two).
+            qfrc[:] = [a + b + c for a, b, c in zip(tau, fr, dist)]
+            mj_step(m, d)
+            if n_sub > 1:  # report the mean over the control period
+                if k == 0:
+                    sums = [tau, fr, dist]
+                else:
+                    sums = [[a + b for a, b in zip(acc, new)] for acc, new in zip(sums, (tau, fr, dist))]
+                if k == n_sub - 1:
+                    tau, fr, dist = ([x / n_sub for x in acc] for acc in sums)
+        self._step_count += 1
+        t = self._step_count * self.control_dt
+
+        qpos = d.qpos.tolist()
+        qvel = d.qvel.tolist()
+        q_d, qd_d, qdd_d = self.reference(t)
+        diverged = self._diverged(qpos, qvel, t)
+        if diverged:
+            obs = self._last_obs.copy()
+            qpos = obs[:n].tolist()
+        else:
+            obs = np.array(qpos + qvel + q_d + qd_d + qdd_d)
+            self._last_obs = obs
+        e = [a - b for a, b in zip(qpos, q_d)]
+        err2 = 0.0
+        torque_cost = 0.0
+        for x, u, s in zip(e, tau_cmd, self._torque_scale):
+            err2 += x * x
+            torque_cost += u * u * s
+        r_track = -self.tracking_weight * err2
+        r_torque = -self.torque_weight * torque_cost
+        reward = r_track + r_torque if not diverged else self._divergence_reward
+        profile = self._fault_profile(t) if faults else zeros
+        # One array for all per-joint info, sliced into fresh views: one allocation per step.
+        buf = np.array(e + tau_cmd + tau + [a - b for a, b in zip(tau, tau_cmd)] + fr + dist + profile)
+        info = {
+            "t": t,
+            "tracking_error": buf[0:n],
+            "commanded_torque": buf[n : 2 * n],
+            "applied_torque": buf[2 * n : 3 * n],
+            "fault_torque": buf[3 * n : 4 * n],
+            "friction_torque": buf[4 * n : 5 * n],
+            "disturbance_torque": buf[5 * n : 6 * n],
+            "fault_profile": buf[6 * n : 7 * n],
+            "fault_active": buf[6 * n : 7 * n] > 0.0,
+            "action_clipped": n_clipped,
+            "diverged": diverged,
+            "reward_tracking": r_track,
+            "reward_torque": r_torque,
+        }
+        truncated = self._step_count >= self.max_steps and not diverged
+        return obs, reward, diverged, truncated, info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = make_renderer(self.model, self.height, self.width)
+        self._renderer.update_scene(self.data, camera=self.camera if self.camera is not None else -1)
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ helpers
+
+    @property
+    def t(self) -> float:
+        """Simulation time of the current observation, s."""
+        return self._step_count * self.control_dt
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return JOINT_NAMES[: self.active_joints]
+
+    def _check_action(self, action) -> tuple[list[float], int]:
+        """The action as a list of floats clipped to the limits, and how many were clipped."""
+        n = self.active_joints
+        if type(action) is np.ndarray and action.shape == (n,):
+            values = action.tolist()
+        else:
+            try:
+                arr = np.asarray(action, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"action must be {n} numbers (N*m), got {action!r}") from None
+            if arr.shape != (n,):
+                raise ValueError(f"Action dimension mismatch. Expected ({n},), found {arr.shape}")
+            values = arr.tolist()
+        total = sum(values)
+        if total != total or total in (math.inf, -math.inf):
+            raise ValueError(f"action must be finite (N*m), got {action!r}")
+        if -self._hi_min <= min(values) and max(values) <= self._hi_min:
+            return values, 0
+        clipped = 0
+        for i, (x, h) in enumerate(zip(values, self._hi)):
+            if x > h:
+                values[i] = h
+                clipped += 1
+            elif x < -h:
+                values[i] = -h
+                clipped += 1
+        return values, clipped
+
+    def _observation(self, t: float) -> np.ndarray:
+        q_d, qd_d, qdd_d = self.reference(t)
+        d = self.data
+        return np.array(d.qpos.tolist() + d.qvel.tolist() + list(q_d) + list(qd_d) + list(qdd_d))
+
+    def _diverged(self, qpos: list[float], qvel: list[float], t: float) -> bool:
+        """MuJoCo's instability reset, a non-finite state, a speed above
+        ``divergence_velocity`` or a joint far past its limits."""
+        # On a NaN/inf/huge qpos, qvel or qacc MuJoCo warns and resets the data,
+        # which sets the time back to 0: the cheapest test for it is the clock.
+        if abs(self.data.time - t) > self._time_tolerance:
+            return True
+        vmax = self.divergence_velocity
+        if not (-vmax < min(qvel) and max(qvel) < vmax):  # NaN compares False
+            return True
+        total = sum(qpos)
+        if total != total:
+            return True
+        for x, lo, hi in zip(qpos, self._q_lo, self._q_hi):
+            if not lo < x < hi:
+                return True
+        return False
+
+    def _fault_profile(self, t: float) -> list[float]:
+        """Per joint, the largest fault profile gamma(t) (0 where no fault is active)."""
+        profile = self._zeros.copy()
+        for f in self._faults:
+            g = f.profile(t)
+            i = f.index
+            if g > profile[i]:
+                profile[i] = g
+        return profile
+
+    def _restore_plant(self) -> None:
+        mass, ipos, inertia = self._nominal_flange
+        m = self.model
+        m.body_mass[self._flange] = mass
+        m.body_ipos[self._flange] = ipos
+        m.body_inertia[self._flange] = inertia
+
+    def _on_payloads_changed(self) -> None:
+        self._payload_pending = sorted(self._payloads, key=lambda p: p.onset)
+
+    def _apply_due_payloads(self, t: float) -> None:
+        """Add the payloads whose onset has come to the flange body (point masses)."""
+        m = self.model
+        b = self._flange
+        while self._payload_pending and self._payload_pending[0].onset <= t:
+            p = self._payload_pending.pop(0)
+            if p.mass <= 0.0:
+                continue
+            m0, c0, i0 = float(m.body_mass[b]), m.body_ipos[b].copy(), m.body_inertia[b].copy()
+            # body_ipos / body_inertia are in the body's inertial frame; the flange's
+            # inertial frame is aligned with the body frame (quat 1 0 0 0 in the MJCF).
+            c1 = np.asarray(p.com, dtype=np.float64)
+            mt = m0 + p.mass
+            c = (m0 * c0 + p.mass * c1) / mt
+            # parallel-axis: both bodies' inertia about the new COM (diagonal part; the
+            # off-diagonal products are dropped, which is exact for a COM on the z axis)
+            def shift(mass, r):
+                dx = r - c
+                return mass * np.array([dx[1] ** 2 + dx[2] ** 2, dx[0] ** 2 + dx[2] ** 2, dx[0] ** 2 + dx[1] ** 2])
+            m.body_mass[b] = mt
+            m.body_ipos[b] = c
+            m.body_inertia[b] = i0 + shift(m0, c0) + shift(p.mass, c1)
+
+
+def make_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
+    """An offscreen renderer, with a clear error when no GL backend works."""
+    try:
+        return mujoco.Renderer(model, height=height, width=width)
+    except Exception as exc:  # noqa: BLE001 - re-raised with what to install
+        backend = os.environ.get("MUJOCO_GL", "(unset)")
+        raise RuntimeError(
+            f"offscreen rendering failed with MUJOCO_GL={backend}: {exc}. Install Mesa's EGL "
+            "(Debian: apt-get install libegl1 libegl-mesa0 libgl1-mesa-dri) or OSMesa "
+            "(apt-get install libosmesa6 and set MUJOCO_GL=osmesa)."
+        ) from exc

@@ -1,0 +1,193 @@
+"""A seeded distribution of fault and disturbance scenarios.
+
+Used by :class:`envs.wrappers.RandomScenarioWrapper` (RL training), by the tuning
+search and by the robustness sweeps.  Every draw is a plain dict of JSON specs
+(``{"faults": [...], "disturbances": [...]}``), so a scenario can be stored,
+hashed and re-run with ``gym.make(..., faults=..., disturbances=...)``.
+
+The default distribution (:data:`DEFAULT_DISTRIBUTION`; any key can be
+overridden, e.g. from a YAML file):
+
+| key | default | meaning |
+|-----|---------|---------|
+| n_faults_probs | [0.1, 0.6, 0.3] | P(0, 1, 2 simultaneous faults) |
+| fault_type_probs | gain 0.35, bias 0.25, stuck 0.15, intermittent 0.15, paper_phi1 0.10 | fault type |
+| gain_range | [0.1, 0.9] | remaining effectiveness Gamma, uniform |
+| bias_range | [-30, 30] | bias torque, N*m, uniform |
+| onset_range | [0.1, 0.8] | onset as a fraction of the episode, uniform |
+| abrupt_prob | 0.5 | P(abrupt); else incipient with rate ~ U(rate_range) |
+| rate_range | [0.2, 5.0] | incipient development rate iota of (4), 1/s |
+| end_prob | 0.2 | P(the fault recovers) after U(duration_range) s |
+| fault_duration_range | [1.0, 10.0] | s |
+| period_range, duty_range | [0.5, 5.0], [0.2, 0.8] | intermittent windows, s and fraction |
+| paper_load_prob | 1.0 | P(the paper's load (69) is on) |
+| sine_prob, sine_amplitude_range, sine_frequency_range | 0.5, [0, 5] N*m, [0.1, 2] Hz | a sinusoidal torque on a random joint |
+| random_prob, random_std_range, random_bandwidth_range | 0.3, [0, 3] N*m, [0.5, 5] Hz | band-limited noise on a random joint |
+| payload_prob, payload_mass_range | 0.3, [0, 3] kg | a payload change at a random onset |
+
+Joints are uniform over the active joints (phi_1 is always on joint 1).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ScenarioSampler", "DEFAULT_DISTRIBUTION", "scenario_id"]
+
+DEFAULT_DISTRIBUTION: dict[str, Any] = {
+    "n_faults_probs": [0.1, 0.6, 0.3],
+    "fault_type_probs": {"gain": 0.35, "bias": 0.25, "stuck": 0.15, "intermittent": 0.15, "paper_phi1": 0.10},
+    "gain_range": [0.1, 0.9],
+    "bias_range": [-30.0, 30.0],
+    "onset_range": [0.1, 0.8],
+    "abrupt_prob": 0.5,
+    "rate_range": [0.2, 5.0],
+    "end_prob": 0.2,
+    "fault_duration_range": [1.0, 10.0],
+    "period_range": [0.5, 5.0],
+    "duty_range": [0.2, 0.8],
+    "paper_load_prob": 1.0,
+    "sine_prob": 0.5,
+    "sine_amplitude_range": [0.0, 5.0],
+    "sine_frequency_range": [0.1, 2.0],
+    "random_prob": 0.3,
+    "random_std_range": [0.0, 3.0],
+    "random_bandwidth_range": [0.5, 5.0],
+    "payload_prob": 0.3,
+    "payload_mass_range": [0.0, 3.0],
+}
+
+_FAULT_TYPES = ("gain", "bias", "stuck", "intermittent", "paper_phi1")
+
+
+def _check_prob(value: Any, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= float(value) <= 1.0:
+        raise ValueError(f"scenario distribution: {key} must be a probability in [0, 1], got {value!r}")
+    return float(value)
+
+
+def _check_range(value: Any, key: str, lo: float | None = None, hi: float | None = None) -> list[float]:
+    ok = isinstance(value, (list, tuple)) and len(value) == 2 and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
+    )
+    if not ok or value[0] > value[1]:
+        raise ValueError(f"scenario distribution: {key} must be [low, high] with low <= high, got {value!r}")
+    if (lo is not None and value[0] < lo) or (hi is not None and value[1] > hi):
+        raise ValueError(f"scenario distribution: {key} must lie within [{lo}, {hi}], got {value!r}")
+    return [float(value[0]), float(value[1])]
+
+
+def _check_probs(value: Any, key: str, n: int | None = None) -> list[float]:
+    if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n) or not value:
+        raise ValueError(f"scenario distribution: {key} must be a list of probabilities, got {value!r}")
+    probs = [_check_prob(v, key) for v in value]
+    if abs(sum(probs) - 1.0) > 1e-9:
+        raise ValueError(f"scenario distribution: {key} must sum to 1, got {value!r}")
+    return probs
+
+
+class ScenarioSampler:
+    """Draws fault and disturbance scenarios from a documented distribution.
+
+    Parameters
+    ----------
+    distribution : mapping, optional
+        Overrides of :data:`DEFAULT_DISTRIBUTION` (unknown keys raise ``ValueError``).
+
+    Example:
+        >>> s = ScenarioSampler({"n_faults_probs": [0, 1, 0]})
+        >>> scen = s.sample(np.random.default_rng(0), duration=40.0, active_joints=3)
+        >>> len(scen["faults"])
+        1
+    """
+
+    def __init__(self, distribution: Mapping[str, Any] | None = None):
+        dist = copy.deepcopy(DEFAULT_DISTRIBUTION)
+        if distribution is not None:
+            if not isinstance(distribution, Mapping):
+                raise ValueError(f"scenario distribution must be a mapping, got {distribution!r}")
+            unknown = sorted(set(distribution) - set(dist))
+            if unknown:
+                raise ValueError(f"scenario distribution: unknown key(s) {unknown}; allowed: {sorted(dist)}")
+            for k, v in distribution.items():
+                dist[k] = copy.deepcopy(v)
+        dist["n_faults_probs"] = _check_probs(dist["n_faults_probs"], "n_faults_probs")
+        ftp = dist["fault_type_probs"]
+        if not isinstance(ftp, Mapping) or set(ftp) - set(_FAULT_TYPES):
+            raise ValueError(
+                f"scenario distribution: fault_type_probs must map fault types {list(_FAULT_TYPES)} to probabilities, got {ftp!r}"
+            )
+        self._fault_types = list(ftp)
+        self._fault_probs = _check_probs([ftp[k] for k in self._fault_types], "fault_type_probs")
+        for key in ("abrupt_prob", "end_prob", "paper_load_prob", "sine_prob", "random_prob", "payload_prob"):
+            dist[key] = _check_prob(dist[key], key)
+        bounds = {"gain_range": (0.0, 1.0), "onset_range": (0.0, 1.0), "duty_range": (0.0, 1.0),
+                  "rate_range": (0.0, None), "fault_duration_range": (0.0, None), "period_range": (1e-6, None),
+                  "sine_amplitude_range": (None, None), "sine_frequency_range": (0.0, None),
+                  "random_std_range": (0.0, None), "random_bandwidth_range": (1e-6, None),
+                  "payload_mass_range": (0.0, None), "bias_range": (None, None)}
+        for key, (lo, hi) in bounds.items():
+            dist[key] = _check_range(dist[key], key, lo, hi)
+        self.distribution = dist
+
+    def sample(self, rng: np.random.Generator, *, duration: float, active_joints: int = 3) -> dict[str, list]:
+        """One scenario: ``{"faults": [specs], "disturbances": [specs]}``."""
+        d = self.distribution
+        u = lambda key: float(rng.uniform(*d[key]))  # noqa: E731
+        n_faults = int(rng.choice(len(d["n_faults_probs"]), p=d["n_faults_probs"]))
+        faults = []
+        for _ in range(n_faults):
+            kind = self._fault_types[int(rng.choice(len(self._fault_types), p=self._fault_probs))]
+            joint = 1 if kind == "paper_phi1" else int(rng.integers(1, active_joints + 1))
+            onset = round(u("onset_range") * duration, 3)
+            end = None
+            if rng.uniform() < d["end_prob"]:
+                end = round(onset + u("fault_duration_range"), 3)
+            rate = None if rng.uniform() < d["abrupt_prob"] else round(u("rate_range"), 3)
+            if kind == "gain":
+                spec = {"type": "gain", "joint": joint, "value": round(u("gain_range"), 3), "onset": onset,
+                        "rate": rate, "end": end}
+            elif kind == "bias":
+                spec = {"type": "bias", "joint": joint, "value": round(u("bias_range"), 3), "onset": onset,
+                        "rate": rate, "end": end}
+            elif kind == "stuck":
+                spec = {"type": "stuck", "joint": joint, "onset": onset, "end": end}
+            elif kind == "intermittent":
+                sub = "gain" if rng.uniform() < 0.5 else "bias"
+                value = round(u("gain_range") if sub == "gain" else u("bias_range"), 3)
+                spec = {"type": "intermittent", "joint": joint, "kind": sub, "value": value,
+                        "period": round(u("period_range"), 3), "duty": round(u("duty_range"), 3),
+                        "onset": onset, "end": end}
+            else:
+                spec = {"type": "paper_phi1", "joint": 1, "onset": onset, "rate": rate, "end": end, "scale": 1.0}
+            faults.append(spec)
+        disturbances = []
+        if rng.uniform() < d["paper_load_prob"]:
+            disturbances.append({"type": "paper_load", "scale": 1.0})
+        if rng.uniform() < d["sine_prob"]:
+            disturbances.append({"type": "sine", "joint": int(rng.integers(1, active_joints + 1)),
+                                 "amplitude": round(u("sine_amplitude_range"), 3),
+                                 "frequency": round(u("sine_frequency_range"), 3),
+                                 "phase": round(float(rng.uniform(0, 2 * math.pi)), 3)})
+        if rng.uniform() < d["random_prob"]:
+            disturbances.append({"type": "random", "joint": int(rng.integers(1, active_joints + 1)),
+                                 "std": round(u("random_std_range"), 3),
+                                 "bandwidth": round(u("random_bandwidth_range"), 3)})
+        if rng.uniform() < d["payload_prob"]:
+            disturbances.append({"type": "payload", "mass": round(u("payload_mass_range"), 3),
+                                 "com": [0.0, 0.0, 0.1], "onset": round(u("onset_range") * duration, 3)})
+        return {"faults": faults, "disturbances": disturbances}
+
+
+def scenario_id(scenario: Mapping[str, Any]) -> str:
+    """A short stable hash of a scenario spec (canonical JSON, SHA-256)."""
+    import hashlib
+
+    text = json.dumps(scenario, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
