@@ -21,7 +21,7 @@ Parameters (defaults: Table I's AFISMC-DO values where they exist):
 name                       default  meaning
 =========================  =======  ==================================================
 lam, K1, K2                5, 3, 3  as ISMC
-vartheta                   5        ϑ, bound on ‖ζ + Ξ‖ (30), rad/s² (our choice)
+vartheta                   8        ϑ, bound on ‖ζ + Ξ‖ (30), rad/s² (our choice; Ξ alone reaches ≈ 6.7 on joint 3)
 nu                         0.1      ν of (30), rad/s²
 Gamma                      2        Γ_i of (60) (per joint)
 gamma                      1        γ of (60) (leakage)
@@ -59,7 +59,7 @@ class FISMC(ISMC):
         "lam": ISMC.PARAMETERS["lam"],
         "K1": ISMC.PARAMETERS["K1"],
         "K2": ISMC.PARAMETERS["K2"],
-        "vartheta": ParamSpec(5.0, "gain0", "ϑ, bound on the FLS error + disturbance (30), rad/s²"),
+        "vartheta": ParamSpec(8.0, "gain0", "ϑ, bound on the FLS error + disturbance (30), rad/s²"),
         "nu": ISMC.PARAMETERS["nu"],
         **_FLS_PARAMS,
     }

@@ -78,9 +78,16 @@ def basis(Z: np.ndarray) -> np.ndarray:
 
 
 def basis_reference(z: np.ndarray) -> np.ndarray:
-    """Literal (10)–(11) for one input vector ``z`` ``(3,)``: loop over the 729 rules."""
-    mu = memberships(np.asarray(z, dtype=np.float64))  # (3, 9)
-    firing = np.array([mu[0, a] * mu[1, b] * mu[2, c] for a, b, c in itertools.product(range(9), repeat=3)])
+    """(10)–(11) rule by rule for one input vector ``z`` ``(3,)``: a loop over the 729 rules.
+
+    The firing strengths ``Π_k μ`` are formed as exponentials of summed exponents, with the
+    largest subtracted (a common factor of numerator and denominator of (11)), so the result
+    is (11) exactly but without 0/0 where every Gaussian underflows.
+    """
+    z = np.asarray(z, dtype=np.float64)
+    expo = -((z[:, None] - CENTRES) ** 2) / WIDTH_SQUARED  # (3, 9) log-memberships
+    log_firing = np.array([expo[0, a] + expo[1, b] + expo[2, c] for a, b, c in itertools.product(range(9), repeat=3)])
+    firing = np.exp(log_firing - log_firing.max())
     return firing / firing.sum()
 
 
@@ -101,14 +108,22 @@ class FuzzyApproximator:
         self.output_ = np.zeros((batch, n))
         self._decay = (1.0 - 2.0 * self.gamma * self.dt * self.Gamma)[None, :, None]
         self._tmp = np.zeros((batch, n, N_RULES))
+        self._pair = np.zeros((batch, n, 9, 9))
+        self._out4 = self.output_.reshape(batch, n, 1, 1)
 
     def reset(self, mask: np.ndarray) -> None:
         self.W[mask] = 0.0
 
     def output(self, Z: np.ndarray) -> np.ndarray:
-        """``Ŵᵀψ(Z)`` ``(n_envs, n)`` for inputs ``Z`` ``(n_envs, n, 3)``; stores ψ."""
-        self.psi[...] = basis(Z)
-        np.einsum("bnr,bnr->bn", self.W, self.psi, out=self.output_)
+        """``Ŵᵀψ(Z)`` ``(n_envs, n)`` for inputs ``Z`` ``(n_envs, n, 3)``; stores ψ.
+
+        Same values as :func:`basis`, written into preallocated buffers.
+        """
+        mu = normalised_memberships(Z)  # (B, n, 3, 9)
+        B, n = Z.shape[:2]
+        np.multiply(mu[..., 0, :, None], mu[..., 1, None, :], out=self._pair)
+        np.multiply(self._pair[..., :, :, None], mu[..., 2, None, None, :], out=self.psi.reshape(B, n, 9, 9, 9))
+        np.matmul(self.W[..., None, :], self.psi[..., :, None], out=self._out4)
         return self.output_
 
     def update(self, e2: np.ndarray) -> None:

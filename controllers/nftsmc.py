@@ -23,8 +23,11 @@ Ambiguities and choices:
 * (78) is written with ``‖σ‖`` and a single ρ̂; Fig. 6 shows one gain per joint, so we
   adapt one ``ρ̂_i`` per joint with ``|σ_i|`` (``adapt_per_joint=True``, default);
   ``adapt_per_joint=False`` gives the literal scalar law with the Euclidean ``‖σ‖``.
-* ``ρ̂(0)`` is not stated: default ``rho_hat0 = 0`` ... see the report of issue 3 for how
-  much the result depends on it.  ``ν = 0.1`` (not stated).
+* ``ρ̂(0)`` is not stated.  Default ``rho_hat0 = 10`` rad/s², the same known bound as
+  ISMC's ρ.  The result depends strongly on it: over 40 s in normal operation, per-joint
+  RMSE ≈ (0.016, 0.012, 0.053) rad with ρ̂(0) = 0, (0.005, 0.004, 0.034) with 5, and
+  (0.0016, 0.0014, 0.0071) with 20, because the dead zone ``a`` and the boundary layer ``ϱ``
+  stop the adaptation (78) once ``|σ| < a``.  ``ν = 0.1`` (not stated).
 
 Signals: ``sigma``, ``rho_hat``, ``u0`` (= u_eq, N m), ``us`` (N m, the torque *subtracted*).
 """
@@ -69,7 +72,7 @@ class NFTSMC(Controller):
         "a": ParamSpec(0.01, "pos0", "dead zone a of the adaptive law (78)"),
         "varrho": ParamSpec(0.1, "pos", "boundary-layer width ϱ of (79)"),
         "nu": ParamSpec(0.1, "pos0", "ν of (77), rad/s²"),
-        "rho_hat0": ParamSpec(0.0, "gain0", "initial estimate ρ̂(0) of (78), rad/s²"),
+        "rho_hat0": ParamSpec(10.0, "gain0", "initial estimate ρ̂(0) of (78), rad/s²"),
         "adapt_per_joint": ParamSpec(True, "bool", "one ρ̂ per joint (True) or the scalar ‖σ‖ law (False)"),
     }
     SIGNALS: ClassVar[tuple[str, ...]] = ("sigma", "rho_hat", "u0", "us")

@@ -13,7 +13,13 @@ Example:
     (15,)
 """
 
-from gymnasium.envs.registration import register, registry
+import os
+
+# Offscreen rendering by default.  This must run before the first `import mujoco`
+# (envs.model below imports it), else mujoco picks GLFW, which fails without a display.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from gymnasium.envs.registration import register, registry  # noqa: E402
 
 from .effects import make_disturbance, make_fault, paper_disturbances, paper_faults, time_profile
 from .model import JOINT_NAMES, MODEL_PATH, load_model

@@ -33,6 +33,11 @@ GENEROUS_TORQUE_LIMITS.flags.writeable = False
 
 _FIELDS = ("q", "qd", "q_d", "qd_d", "qdd_d")
 
+#: MuJoCo warnings on which mj_step resets the data (an unstable simulation)
+_BAD_STATE_WARNINGS = tuple(
+    int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+)
+
 
 def observation_slices(n: int) -> dict[str, slice]:
     """Slices of the observation ``[q, qd, q_d, qd_d, qdd_d]`` for ``n`` joints."""
@@ -251,6 +256,8 @@ class Puma560Env(EffectHost, gym.Env):
             float(self.model.body_mass[self._flange]),
             self.model.body_ipos[self._flange].copy(),
             self.model.body_inertia[self._flange].copy(),
+            self.model.body_iquat[self._flange].copy(),
+            int(self.model.body_sameframe[self._flange]),
         )
         self.reference = make_reference(reference, n)
 
@@ -342,26 +349,31 @@ class Puma560Env(EffectHost, gym.Env):
                 self._apply_due_payloads(t)
             q = d.qpos.tolist()
             qd = d.qvel.tolist()
-            tau = tau_cmd.copy()
-            for f in faults:
-                f.apply(t, q, qd, tau)
-            fr = zeros.copy()
+            if faults:
+                tau = tau_cmd.copy()
+                for f in faults:
+                    f.apply(t, q, qd, tau)
+            else:
+                tau = tau_cmd
+            # Friction and the disturbances add into one list of external torques;
+            # the friction part is kept apart for info.
+            ext = zeros.copy()
             if friction is not None:
-                friction.torque(t, q, qd, fr)
-            dist = zeros.copy()
+                friction.torque(t, q, qd, ext)
+            fr = ext.copy() if disturbances else ext
             for dd in disturbances:
-                dd.torque(t, q, qd, dist)
+                dd.torque(t, q, qd, ext)
             # The motors have gear 1, so the applied torque tau_c and the external
             # torques enter as one generalised force (one write instead of two).
-            qfrc[:] = [a + b + c for a, b, c in zip(tau, fr, dist)]
+            qfrc[:] = [a + b for a, b in zip(tau, ext)]
             mj_step(m, d)
             if n_sub > 1:  # report the mean over the control period
                 if k == 0:
-                    sums = [tau, fr, dist]
+                    sums = [tau, fr, ext]
                 else:
-                    sums = [[a + b for a, b in zip(acc, new)] for acc, new in zip(sums, (tau, fr, dist))]
+                    sums = [[a + b for a, b in zip(acc, new)] for acc, new in zip(sums, (tau, fr, ext))]
                 if k == n_sub - 1:
-                    tau, fr, dist = ([x / n_sub for x in acc] for acc in sums)
+                    tau, fr, ext = ([x / n_sub for x in acc] for acc in sums)
         self._step_count += 1
         t = self._step_count * self.control_dt
 
@@ -386,7 +398,8 @@ class Puma560Env(EffectHost, gym.Env):
         reward = r_track + r_torque if not diverged else self._divergence_reward
         profile = self._fault_profile(t) if faults else zeros
         # One array for all per-joint info, sliced into fresh views: one allocation per step.
-        buf = np.array(e + tau_cmd + tau + [a - b for a, b in zip(tau, tau_cmd)] + fr + dist + profile)
+        buf = np.array(e + tau_cmd + tau + [a - b for a, b in zip(tau, tau_cmd)] + fr
+                       + [a - b for a, b in zip(ext, fr)] + profile)
         info = {
             "t": t,
             "tracking_error": buf[0:n],
@@ -469,6 +482,13 @@ class Puma560Env(EffectHost, gym.Env):
         # which sets the time back to 0: the cheapest test for it is the clock.
         if abs(self.data.time - t) > self._time_tolerance:
             return True
+        # ...except in the first control step, where the reset-then-step clock reads the
+        # expected time again: there, read MuJoCo's bad-state warning counters (cleared by
+        # mj_resetData in reset()).  Only checked at step 1, so the hot path is unchanged.
+        if self._step_count == 1:
+            w = self.data.warning
+            if any(w[i].number for i in _BAD_STATE_WARNINGS):
+                return True
         vmax = self.divergence_velocity
         if not (-vmax < min(qvel) and max(qvel) < vmax):  # NaN compares False
             return True
@@ -491,11 +511,13 @@ class Puma560Env(EffectHost, gym.Env):
         return profile
 
     def _restore_plant(self) -> None:
-        mass, ipos, inertia = self._nominal_flange
+        mass, ipos, inertia, iquat, sameframe = self._nominal_flange
         m = self.model
         m.body_mass[self._flange] = mass
         m.body_ipos[self._flange] = ipos
         m.body_inertia[self._flange] = inertia
+        m.body_iquat[self._flange] = iquat
+        m.body_sameframe[self._flange] = sameframe
 
     def _on_payloads_changed(self) -> None:
         self._payload_pending = sorted(self._payloads, key=lambda p: p.onset)
@@ -508,20 +530,34 @@ class Puma560Env(EffectHost, gym.Env):
             p = self._payload_pending.pop(0)
             if p.mass <= 0.0:
                 continue
-            m0, c0, i0 = float(m.body_mass[b]), m.body_ipos[b].copy(), m.body_inertia[b].copy()
-            # body_ipos / body_inertia are in the body's inertial frame; the flange's
-            # inertial frame is aligned with the body frame (quat 1 0 0 0 in the MJCF).
+            m0, c0 = float(m.body_mass[b]), m.body_ipos[b].copy()
+            # The flange's inertia tensor in the body frame, about its COM c0.
+            rot = np.zeros(9)
+            mujoco.mju_quat2Mat(rot, m.body_iquat[b])
+            rot = rot.reshape(3, 3)
+            i0 = rot @ np.diag(m.body_inertia[b]) @ rot.T
             c1 = np.asarray(p.com, dtype=np.float64)
             mt = m0 + p.mass
             c = (m0 * c0 + p.mass * c1) / mt
-            # parallel-axis: both bodies' inertia about the new COM (diagonal part; the
-            # off-diagonal products are dropped, which is exact for a COM on the z axis)
-            def shift(mass, r):
+
+            def shift(mass, r):  # parallel-axis term about the new COM c (full tensor)
                 dx = r - c
-                return mass * np.array([dx[1] ** 2 + dx[2] ** 2, dx[0] ** 2 + dx[2] ** 2, dx[0] ** 2 + dx[1] ** 2])
+                return mass * (dx @ dx * np.eye(3) - np.outer(dx, dx))
+
+            total = i0 + shift(m0, c0) + shift(p.mass, c1)
+            # MuJoCo stores principal moments and the principal axes' orientation.
+            moments, axes = np.linalg.eigh(total)
+            if np.linalg.det(axes) < 0:
+                axes[:, 0] = -axes[:, 0]
+            quat = np.zeros(4)
+            mujoco.mju_mat2Quat(quat, axes.reshape(-1))
             m.body_mass[b] = mt
             m.body_ipos[b] = c
-            m.body_inertia[b] = i0 + shift(m0, c0) + shift(p.mass, c1)
+            m.body_inertia[b] = moments
+            m.body_iquat[b] = quat
+            # The compiler flagged the inertial frame as aligned with the body frame, and
+            # MuJoCo then ignores body_iquat: the rotated principal axes need the general path.
+            m.body_sameframe[b] = int(mujoco.mjtSameFrame.mjSAMEFRAME_NONE)
 
 
 def make_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:

@@ -1,0 +1,374 @@
+"""Run one episode of any policy on any Puma560 env and record the trajectories.
+
+The one loop under ``puma560 paper`` and ``puma560 run``::
+
+    obs, info = env.reset(seed=seed)
+    action, state = policy.predict(obs, state=state, episode_start=[True], deterministic=True)
+    obs, reward, terminated, truncated, info = env.step(action)
+    ...
+
+``policy`` is anything with stable-baselines3's ``PolicyPredictor`` protocol
+(``predict(observation, state=None, episode_start=None, deterministic=False)``): the
+controllers of :mod:`controllers`, a trained SB3 model, or a user's own object.
+
+Time convention
+---------------
+Row ``k`` of every array describes control interval ``k`` = ``[t[k] - dt, t[k])``:
+
+* state arrays ``q, qd, q_d, qd_d`` (and the tracking error ``e = q - q_d``) are the
+  values at the *end* of the interval, ``t[k] = (k + 1) dt`` (what ``env.step`` returns;
+  ``info["tracking_error"]``);
+* torque arrays ``tau`` (the commanded action after the env's clipping,
+  ``info["commanded_torque"]``), ``applied_torque``, ``fault_torque``,
+  ``friction_torque``, ``disturbance_torque`` are held over the interval (means over the
+  physics sub-steps, as the env reports them), and ``fault_profile``/``fault_active``
+  are gamma(t) of (4) at ``t[k]``;
+* ``signals[name][k]`` is the policy's internal signal computed by the ``predict`` call
+  that produced ``tau[k]``, i.e. at the *start* of the interval, from the state
+  ``q_start[k]`` (= ``q_initial`` for ``k = 0`` and ``q[k - 1]`` afterwards).
+
+Example
+-------
+>>> import controllers, envs
+>>> from benchmarks.evaluate import evaluate
+>>> import gymnasium as gym
+>>> env = gym.make("Puma560-v0", duration=0.01)
+>>> res = evaluate(controllers.make_controller("ctc", env), env, seed=0)
+>>> res.q.shape, res.steps
+((10, 3), 10)
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["EpisodeResult", "evaluate", "make_env"]
+
+
+@dataclass
+class EpisodeResult:
+    """Trajectories of one episode (see the module docstring for the time convention).
+
+    Attributes
+    ----------
+    t : ndarray, shape (T,)
+        End time of each control interval, s.
+    q, qd : ndarray, shape (T, n)
+        Joint positions (rad) and velocities (rad/s) at ``t``.
+    q_d, qd_d : ndarray, shape (T, n)
+        Reference position and velocity at ``t``.
+    tau : ndarray, shape (T, n)
+        Commanded torque (the policy's action after the env's clipping), N m.
+    applied_torque, fault_torque, friction_torque, disturbance_torque : ndarray (T, n) or None
+        What the plant received, N m (``info`` of :class:`envs.Puma560Env`); None when
+        ``record=False``.
+    fault_profile : ndarray, shape (T, n)
+        gamma(t) of (4) per joint (0 where no fault is active).
+    fault_active : ndarray of bool, shape (T, n)
+    signals : dict of str to ndarray (T, n)
+        The policy's internal signals (its ``signals`` attribute, see
+        :mod:`controllers.base`); empty when the policy has none or ``record=False``.
+    q_initial, qd_initial : ndarray, shape (n,)
+        State after ``reset``, at t = 0.
+    reward : ndarray, shape (T,)
+    diverged : bool
+        The env reported ``info["diverged"]`` (the arrays stop at that step).
+    steps : int
+        Number of control intervals recorded (``T``).
+    control_dt : float
+        Control period, s.
+    wall_s : float
+        Wall-clock time of the loop (reset to last step), s.
+    policy_name, env_id : str
+    env_kwargs : dict
+        The keyword arguments the env was made with (when made from an id), else ``{}``.
+    seed : int or None
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    q_d: np.ndarray
+    qd_d: np.ndarray
+    tau: np.ndarray
+    applied_torque: np.ndarray | None
+    fault_torque: np.ndarray | None
+    friction_torque: np.ndarray | None
+    disturbance_torque: np.ndarray | None
+    fault_profile: np.ndarray
+    fault_active: np.ndarray
+    signals: dict[str, np.ndarray]
+    q_initial: np.ndarray
+    qd_initial: np.ndarray
+    reward: np.ndarray
+    diverged: bool
+    steps: int
+    control_dt: float
+    wall_s: float
+    policy_name: str
+    env_id: str
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    seed: int | None = None
+
+    @property
+    def e(self) -> np.ndarray:
+        """Tracking error ``q - q_d`` (T, n), rad."""
+        return self.q - self.q_d
+
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return self.q.shape[1]
+
+    @property
+    def q_start(self) -> np.ndarray:
+        """Joint positions at the *start* of each interval (T, n): ``[q_initial, q[:-1]]``."""
+        return np.vstack([self.q_initial[None, :], self.q[:-1]])
+
+    @property
+    def qd_start(self) -> np.ndarray:
+        """Joint velocities at the start of each interval (T, n)."""
+        return np.vstack([self.qd_initial[None, :], self.qd[:-1]])
+
+    @property
+    def diverged_at_s(self) -> float | None:
+        """Time of the last recorded step if the episode diverged, else None."""
+        return float(self.t[-1]) if self.diverged and self.steps else None
+
+
+def _check_env_kwargs(env_kwargs: Any) -> dict[str, Any]:
+    if env_kwargs is None:
+        return {}
+    if not isinstance(env_kwargs, dict):
+        raise ValueError(f"env_kwargs must be a dict of Puma560Env arguments, found {type(env_kwargs).__name__}")
+    return dict(env_kwargs)
+
+
+def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, *, duration: float | None = None):
+    """``gym.make(env_id, **env_kwargs)`` with clear errors.
+
+    Unknown ids give a ValueError listing the registered Puma560 ids; unknown or invalid
+    keyword arguments give a ValueError naming the field (the env's own messages).
+    """
+    import gymnasium as gym
+
+    import envs
+
+    kwargs = _check_env_kwargs(env_kwargs)
+    if duration is not None:
+        kwargs["duration"] = duration
+    if not isinstance(env_id, str) or env_id not in gym.registry:
+        ids = sorted(envs.ENV_IDS)
+        raise ValueError(f"Unknown env id {env_id!r}. Available: {ids} (or any registered gymnasium id)")
+    try:
+        return gym.make(env_id, **kwargs)
+    except TypeError as exc:  # unexpected keyword
+        import inspect
+
+        allowed = sorted(inspect.signature(envs.Puma560Env.__init__).parameters.keys() - {"self"})
+        raise ValueError(f"Invalid env kwargs for {env_id!r}: {exc}. Allowed fields: {allowed}") from None
+
+
+def _is_controller(policy: Any) -> bool:
+    try:
+        from controllers.base import Controller
+    except ImportError:  # pragma: no cover - controllers is part of this package
+        return False
+    return isinstance(policy, Controller) and isinstance(getattr(policy, "_signals", None), dict)
+
+
+def _attr(env: Any, name: str, default: Any = None) -> Any:
+    unwrapped = getattr(env, "unwrapped", env)
+    return getattr(unwrapped, name, default)
+
+
+def evaluate(
+    policy: Any,
+    env: Any,
+    *,
+    seed: int | None = 0,
+    duration: float | None = None,
+    record: bool = True,
+    progress: bool = False,
+    policy_name: str | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> EpisodeResult:
+    """Run one deterministic episode and return its trajectories.
+
+    Parameters
+    ----------
+    policy : object with ``predict(obs, state=None, episode_start=None, deterministic=True)``
+        SB3 ``PolicyPredictor``; an unbatched observation ``(5 n,)`` is passed and an
+        action ``(n,)`` (or ``(1, n)``) is expected.  ``episode_start=np.array([True])``
+        on the first step resets a controller's (or a recurrent policy's) state.
+    env : gymnasium.Env or str
+        An env instance (stepped through its wrappers) or a registered id, made with
+        ``env_kwargs`` (and ``duration``) by :func:`make_env` and closed afterwards.
+    seed : int or None
+        Passed to ``env.reset(seed=seed)``.  Same seed, same trajectory, bit for bit.
+    duration : float, optional
+        Episode length in s.  With an id it is the env's ``duration``; with an instance
+        the loop stops after ``round(duration / control_dt)`` steps (or earlier if the
+        env ends the episode).
+    record : bool
+        True: record every array and the policy's signals.  False: only what the metrics
+        need (``t, q, qd, q_d, qd_d, tau, fault_profile, fault_active``).
+    progress : bool
+        Show a tqdm bar (updated every 500 steps).
+    policy_name : str, optional
+        Name stored in the result (default: the policy's ``name`` attribute or class name).
+    env_kwargs : dict, optional
+        Only with an env id.
+
+    Returns
+    -------
+    EpisodeResult
+    """
+    own_env = isinstance(env, str)
+    env_id = env if own_env else getattr(getattr(env, "spec", None), "id", None) or type(getattr(env, "unwrapped", env)).__name__
+    if own_env:
+        kwargs = _check_env_kwargs(env_kwargs)
+        env = make_env(env_id, kwargs, duration=duration)
+        if duration is not None:
+            kwargs["duration"] = duration
+    else:
+        if env_kwargs:
+            raise ValueError("env_kwargs is only allowed when env is an id string (the instance is already built)")
+        kwargs = dict(getattr(getattr(env, "spec", None), "kwargs", None) or {})
+    if policy_name is None:
+        policy_name = getattr(policy, "name", None) or type(policy).__name__
+    if not callable(getattr(policy, "predict", None)):
+        raise ValueError(f"policy must have a predict(observation, state, episode_start, deterministic) method, found {type(policy).__name__}")
+    try:
+        return _run(policy, env, seed=seed, duration=duration, record=record, progress=progress,
+                    policy_name=str(policy_name), env_id=str(env_id), env_kwargs=kwargs)
+    finally:
+        if own_env:
+            env.close()
+
+
+def _run(policy, env, *, seed, duration, record, progress, policy_name, env_id, env_kwargs) -> EpisodeResult:
+    dt = float(_attr(env, "control_dt", None) or getattr(env, "dt", None) or 0.0)
+    if dt <= 0:
+        raise ValueError(f"Cannot read the control period of {env_id}: it has no control_dt attribute")
+    max_steps = _attr(env, "max_steps", None)
+    if duration is not None:
+        if not (isinstance(duration, (int, float)) and not isinstance(duration, bool) and np.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be a positive number of seconds, found {duration!r}")
+        T = int(round(duration / dt))
+        if max_steps is not None:
+            T = min(T, int(max_steps))
+    elif max_steps is not None:
+        T = int(max_steps)
+    else:
+        spec_steps = getattr(getattr(env, "spec", None), "max_episode_steps", None)
+        if spec_steps is None:
+            raise ValueError(f"{env_id} has no max_steps or max_episode_steps: pass duration=")
+        T = int(spec_steps)
+    T = max(T, 1)
+
+    start = time.perf_counter()
+    obs, info = env.reset(seed=seed)
+    obs = np.asarray(obs, dtype=np.float64)
+    if obs.ndim != 1 or obs.shape[0] % 5:
+        raise ValueError(f"Observation must be (5 n,) = [q, qd, q_d, qd_d, qdd_d], found shape {obs.shape}")
+    n = obs.shape[0] // 5
+    q_initial, qd_initial = obs[:n].copy(), obs[n : 2 * n].copy()
+
+    def arr():
+        return np.empty((T, n))
+
+    t = np.empty(T)
+    reward = np.empty(T)
+    Q, QD, QR, QDR, TAU = arr(), arr(), arr(), arr(), arr()
+    PROF = arr()
+    if record:
+        APP, FLT, FRI, DIS = arr(), arr(), arr(), arr()
+    signals: dict[str, np.ndarray] = {}
+    has_signals = record and isinstance(getattr(policy, "signals", None), dict)
+    # controllers.Controller.signals copies every array; read the dict it copies from
+    # instead (we copy into the preallocated rows anyway).
+    raw_signals = has_signals and _is_controller(policy)
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=T, desc=f"{policy_name} | {env_id}", unit="step", unit_scale=True, leave=False, mininterval=0.5)
+
+    state = None
+    episode_start = np.ones(1, dtype=bool)
+    not_start = np.zeros(1, dtype=bool)
+    predict = policy.predict
+    step = env.step
+    diverged = False
+    k = 0
+    s1, s2, s3, s4 = slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n), slice(3 * n, 4 * n)
+    while k < T:
+        action, state = predict(obs, state=state, episode_start=episode_start, deterministic=True)
+        episode_start = not_start
+        if has_signals:
+            sig = policy._signals if raw_signals else policy.signals
+            if k == 0:
+                signals = {key: np.empty((T, n)) for key, v in sig.items() if np.size(v) == n}
+            for key, buf in signals.items():
+                buf[k] = np.reshape(sig[key], n)
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (n,):
+            action = action.reshape(n)
+        obs, r, terminated, truncated, info = step(action)
+        t[k] = info["t"]
+        reward[k] = r
+        Q[k] = obs[s1]
+        QD[k] = obs[s2]
+        QR[k] = obs[s3]
+        QDR[k] = obs[s4]
+        TAU[k] = info["commanded_torque"]
+        PROF[k] = info["fault_profile"]
+        if record:
+            APP[k] = info["applied_torque"]
+            FLT[k] = info["fault_torque"]
+            FRI[k] = info["friction_torque"]
+            DIS[k] = info["disturbance_torque"]
+        k += 1
+        if bar is not None and k % 500 == 0:
+            bar.update(500)
+        if terminated or truncated:
+            diverged = bool(info.get("diverged", False))
+            break
+    wall_s = time.perf_counter() - start
+    if bar is not None:
+        bar.update(k - bar.n)
+        bar.close()
+    sl = slice(0, k)
+    return EpisodeResult(
+        t=t[sl],
+        q=Q[sl],
+        qd=QD[sl],
+        q_d=QR[sl],
+        qd_d=QDR[sl],
+        tau=TAU[sl],
+        applied_torque=APP[sl] if record else None,
+        fault_torque=FLT[sl] if record else None,
+        friction_torque=FRI[sl] if record else None,
+        disturbance_torque=DIS[sl] if record else None,
+        fault_profile=PROF[sl],
+        fault_active=PROF[sl] > 0.0,
+        signals={key: v[sl] for key, v in signals.items()},
+        q_initial=q_initial,
+        qd_initial=qd_initial,
+        reward=reward[sl],
+        diverged=diverged,
+        steps=k,
+        control_dt=dt,
+        wall_s=wall_s,
+        policy_name=policy_name,
+        env_id=env_id,
+        env_kwargs=json.loads(json.dumps(env_kwargs, default=str)),
+        seed=seed,
+    )

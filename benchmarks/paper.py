@@ -1,0 +1,401 @@
+"""``puma560 paper``: the paper's comparison (Tables II-III, Figs. 2-8) as one command.
+
+Runs every controller (CTC, PID, NFTSMC, AFISMC-DO; the ablation ISMC, FISMC, FISMC-DO;
+the independent-joint PID ``pid_joint`` as an extra row) and the shipped RL policies on the
+two scenarios of Section V,
+
+* ``normal``: ``Puma560-v0``, friction (68) + load (69), reference (70);
+* ``fault``:  ``Puma560Fault-v0``, the same plus the faults (71),
+
+for each parameter set (``paper``: Table I; ``tuned``: ``controllers/tuned_params.json``,
+skipped with a note in the report while that file does not exist).  Each run is one
+deterministic episode through :func:`benchmarks.evaluate.evaluate`.
+
+Outputs in ``--out`` (default ``results/paper``), every file written atomically:
+
+* ``metrics.json`` (list of rows, see :func:`run_paper`) and ``metrics.csv`` (same rows);
+* ``run.json``: versions, seed, duration, parameter values, skipped sets, wall times;
+* ``mechanism.json``: the evidence runs for claims that fail (gain-fault sweep);
+* ``report.md`` (:mod:`benchmarks.report`) and ``figures/<params>/*.png``
+  (:mod:`benchmarks.figures`).
+
+The true lumped disturbance of Fig. 2 is ``Δ = δ + Ξ − Ŵᵀψ(Z)`` of (33) (``ζ + Ξ``), with
+``δ + Ξ = M⁻¹(q)(friction_torque + disturbance_torque + fault_torque)`` (8): the
+generalised torques the plant received beyond the command (``info`` of the env, means over
+the control interval), mapped through the *nominal* ``M(q)`` at the start of the interval
+(the state the controller used), and ``Ŵᵀψ`` the controller's ``fls_output`` signal.  It
+is compared with the DO's output ``Δ̂`` (``disturbance_estimate``) of the same step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HELP = "Run the paper's comparison (Tables II-III, Figs. 2-8) on both scenarios and write metrics, figures and report.md."
+
+__all__ = ["SCENARIOS", "CONTROLLERS", "FIGURE_POLICIES", "run_paper", "run_job", "lumped_disturbance",
+           "gain_fault_sweep", "add_arguments", "main"]
+
+#: scenario -> env id
+SCENARIOS = {"normal": "Puma560-v0", "fault": "Puma560Fault-v0"}
+#: The controllers of the comparison, in the order of the report.
+CONTROLLERS = ["ctc", "pid", "nftsmc", "afismc_do", "ismc", "fismc", "fismc_do", "pid_joint"]
+#: Policies whose trajectories the figures draw (Figs. 3-8 show these four).
+FIGURE_POLICIES = ["ctc", "pid", "nftsmc", "afismc_do"]
+#: Controller signals kept for the figures.
+TRACE_SIGNALS = ("disturbance_estimate", "fls_output", "k_s", "rho_hat")
+#: Remaining effectiveness of actuator 2 in the gain-fault sweep (0.15 is (71)).
+SWEEP_EFFECTIVENESS = (1.0, 0.7, 0.5, 0.3, 0.15)
+ROW_FIELDS = ["scenario", "env_id", "policy", "params", "seed", "duration_s", "rmse", "rmse_mean", "rmse_max",
+              "max_abs_error", "rms_torque", "chattering", "faults", "diverged", "diverged_at_s", "steps", "wall_s",
+              "do_error_rms", "parameters"]
+
+
+def _paper_data() -> dict[str, Any]:
+    return json.loads((Path(__file__).with_name("paper_data.json")).read_text())
+
+
+def _jsonable_params(policy: Any) -> dict[str, Any]:
+    params = getattr(policy, "params", None)
+    if not isinstance(params, dict):
+        return {}
+    out = {}
+    for k, v in params.items():
+        out[k] = np.asarray(v).tolist() if isinstance(v, np.ndarray) else v
+    return out
+
+
+def lumped_disturbance(result: Any) -> np.ndarray:
+    """True lumped disturbance ``δ + Ξ`` of (8), rad/s², ``(T, n)``.
+
+    ``M⁻¹(q_start[k]) (friction_torque[k] + disturbance_torque[k] + fault_torque[k])``, with
+    the nominal ``M`` of :class:`controllers.nominal.NominalModel` (equal to the plant's:
+    the benchmark has no model error unless asked for).
+    """
+    from controllers.nominal import NominalModel
+
+    n = result.n
+    nom = NominalModel(n)
+    q = result.q_start
+    torque = result.friction_torque + result.disturbance_torque + result.fault_torque
+    out = np.empty_like(torque)
+    for k in range(result.steps):
+        M = nom.mass_matrix(q[k : k + 1])[0]
+        out[k] = np.linalg.solve(M, torque[k])
+    return out
+
+
+def run_job(job: dict[str, Any]) -> dict[str, Any]:
+    """One episode: ``{"scenario", "env_id", "env_kwargs", "policy", "params", "seed", "duration",
+    "trace", "progress", "position", "fault_onsets"}`` -> ``{"row", "trace"}``."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers the ids)
+
+    from .evaluate import evaluate, make_env
+    from .metrics import episode_metrics
+    from .policies import is_controller, load_policy
+
+    env = make_env(job["env_id"], job.get("env_kwargs") or {}, duration=job["duration"])
+    try:
+        params = job["params"]
+        policy = load_policy(job["policy"], env, params=params if is_controller(job["policy"]) else "paper")
+        result = evaluate(policy, env, seed=job["seed"], record=True, progress=job.get("progress", False),
+                          policy_name=job["policy"])
+    finally:
+        env.close()
+    del gym
+    m = episode_metrics(result, fault_onsets=job.get("fault_onsets"))
+    row: dict[str, Any] = {
+        "scenario": job["scenario"],
+        "env_id": job["env_id"],
+        "policy": job["policy"],
+        "params": params,
+        "seed": job["seed"],
+        "duration_s": m["duration_s"],
+        **{k: m[k] for k in ("rmse", "rmse_mean", "rmse_max", "max_abs_error", "rms_torque", "chattering", "faults",
+                             "diverged", "diverged_at_s", "steps", "wall_s")},
+        "do_error_rms": None,
+        "parameters": _jsonable_params(policy),
+    }
+    trace = None
+    if "disturbance_estimate" in result.signals and "fls_output" in result.signals:
+        lumped = lumped_disturbance(result)
+        true_delta = lumped - result.signals["fls_output"]  # Δ = ζ + Ξ of (33)
+        err = result.signals["disturbance_estimate"] - true_delta
+        row["do_error_rms"] = np.sqrt(np.mean(err**2, axis=0)).tolist()
+        row["do_true_rms"] = np.sqrt(np.mean(true_delta**2, axis=0)).tolist()
+    if job.get("trace"):
+        f32 = np.float32
+        trace = {"t": result.t.astype(f32), "q": result.q.astype(f32), "q_d": result.q_d.astype(f32),
+                 "e": result.e.astype(f32), "tau": result.tau.astype(f32),
+                 "applied_torque": result.applied_torque.astype(f32),
+                 "signals": {k: v.astype(f32) for k, v in result.signals.items() if k in TRACE_SIGNALS}}
+        if row["do_error_rms"] is not None:
+            trace["lumped"] = lumped.astype(f32)
+            trace["true_delta"] = true_delta.astype(f32)
+    return {"row": row, "trace": trace}
+
+
+def _run_jobs(jobs: list[dict[str, Any]], *, workers: int, progress: bool) -> list[dict[str, Any]]:
+    """Run jobs (in ``workers`` processes when > 1), results in job order."""
+    if workers <= 1 or len(jobs) <= 1:
+        out = []
+        for job in jobs:
+            out.append(run_job({**job, "progress": progress}))
+        return out
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    from tqdm import tqdm
+
+    ctx = mp.get_context("spawn")  # MuJoCo/GL state must not be forked
+    results: list[dict[str, Any] | None] = [None] * len(jobs)
+    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = {pool.submit(run_job, {**job, "progress": False}): i for i, job in enumerate(jobs)}
+        bar = tqdm(total=len(jobs), desc="paper runs", unit="run", disable=not progress)
+        try:
+            for fut in cf.as_completed(futures):
+                i = futures[fut]
+                results[i] = fut.result()
+                job = jobs[i]
+                bar.set_postfix_str(f"{job['policy']}|{job['params']}|{job['scenario']} {results[i]['row']['wall_s']:.1f}s")
+                bar.update(1)
+        except BaseException:
+            for fut in futures:
+                fut.cancel()
+            raise
+        finally:
+            bar.close()
+    return results  # type: ignore[return-value]
+
+
+def gain_fault_sweep(*, params: str, duration: float, seed: int, workers: int, progress: bool,
+                     effectiveness=SWEEP_EFFECTIVENESS, policy: str = "afismc_do") -> dict[str, Any]:
+    """Evidence run for the gain-fault mechanism: AFISMC-DO under a loss of effectiveness of
+    actuator 2 only, ``g`` = remaining effectiveness, onset at 75 % of the run (30 s of 40).
+
+    With ``τ_c = g u`` the lumped disturbance contains ``(g − 1) Λu`` and ``u`` contains
+    ``−Λ⁻¹Δ̂`` (59), so ``dΔ̂/dt = K_o(Δ − Δ̂)`` becomes ``dΔ̂/dt ≈ −g K_o Δ̂ + ...``: the
+    observer's effective pole is ``g λ(K_o)`` instead of ``λ(K_o)``.  The sweep reports, per
+    ``g``, that pole and the measured joint-2 RMSE after the onset, the max error and
+    divergence.
+    """
+    onset = round(0.75 * duration, 6)
+    jobs = []
+    for g in effectiveness:
+        faults = [] if g >= 1.0 else [{"type": "gain", "joint": 2, "value": float(g), "onset": onset}]
+        jobs.append({"scenario": f"gain2_{g:g}", "env_id": SCENARIOS["normal"], "env_kwargs": {"faults": faults},
+                     "policy": policy, "params": params, "seed": seed, "duration": duration, "trace": False,
+                     "fault_onsets": [onset]})
+    out = _run_jobs(jobs, workers=workers, progress=progress)
+    rows = []
+    for g, res in zip(effectiveness, out):
+        r = res["row"]
+        K_o = np.asarray(r["parameters"].get("K_o", [[np.nan]]), dtype=float)
+        k_min = float(np.linalg.eigvalsh(np.atleast_2d(K_o)).min()) if K_o.ndim == 2 else float(np.min(K_o))
+        after = r["faults"][0]["rmse_after"] if r["faults"] else None
+        rows.append({"effectiveness": float(g), "do_pole_per_s": g * k_min, "do_time_constant_s": 1.0 / (g * k_min),
+                     "rmse_after_onset": after, "rmse": r["rmse"], "max_abs_error": r["max_abs_error"],
+                     "diverged": r["diverged"], "diverged_at_s": r["diverged_at_s"],
+                     "do_error_rms": r["do_error_rms"]})
+    return {"policy": policy, "params": params, "onset_s": onset, "duration_s": duration, "joint": 2, "rows": rows}
+
+
+def _parse_list(value: str | None, allowed: list[str] | None, field: str) -> list[str] | None:
+    if value is None:
+        return None
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    if not items:
+        raise ValueError(f"{field} must be a comma-separated list, found {value!r}")
+    if allowed is not None:
+        bad = [v for v in items if v not in allowed]
+        if bad:
+            raise ValueError(f"{field}: unknown value(s) {bad}. Available: {allowed}")
+    return items
+
+
+def run_paper(
+    out_dir: str | os.PathLike = "results/paper",
+    *,
+    duration: float = 40.0,
+    policies: list[str] | None = None,
+    seed: int = 0,
+    params_sets: tuple[str, ...] | list[str] = ("paper", "tuned"),
+    workers: int | None = None,
+    progress: bool = True,
+    figures: bool = True,
+    mechanism: bool = True,
+) -> dict[str, Any]:
+    """Run the comparison and write every output (see the module docstring).
+
+    Parameters
+    ----------
+    out_dir : path
+    duration : float
+        Episode length, s (40 in the paper: faults at 20 s and 30 s).
+    policies : list of str, optional
+        Default: :data:`CONTROLLERS` plus the shipped RL policies.
+    seed : int
+    params_sets : sequence of {"paper", "tuned"}
+        ``"tuned"`` is skipped (with a note) while ``controllers/tuned_params.json`` is missing.
+    workers : int, optional
+        Processes (default ``min(2, os.cpu_count())``).
+    progress, figures, mechanism : bool
+        Progress bars; draw the figures; run the evidence runs for failing claims.
+
+    Returns
+    -------
+    dict
+        ``{"rows": [...], "meta": {...}, "mechanism": {...}}``.  Each row: ``scenario``,
+        ``env_id``, ``policy``, ``params`` ("paper"/"tuned" or the RL policy's name),
+        ``seed``, ``duration_s``, ``rmse``/``max_abs_error`` (rad), ``rms_torque`` (N m),
+        ``chattering`` (N m/s) per joint, ``rmse_mean``, ``rmse_max``, ``faults`` (per onset
+        20 s and 30 s: RMSE before/after, recovery band and time, see
+        :func:`benchmarks.metrics.episode_metrics`), ``diverged``, ``diverged_at_s``,
+        ``steps``, ``wall_s``, ``do_error_rms`` (DO controllers: RMS of ``Δ̂ − Δ``, rad/s²),
+        ``parameters`` (the values used).
+    """
+    import controllers
+
+    from . import io
+    from .policies import available_policies, rl_policy_names
+
+    t_start = time.perf_counter()
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not np.isfinite(duration) or duration <= 0:
+        raise ValueError(f"duration must be a positive number of seconds, found {duration!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"seed must be an integer, found {seed!r}")
+    bad = [p for p in params_sets if p not in ("paper", "tuned")]
+    if bad or not params_sets:
+        raise ValueError(f"params must be a non-empty list of 'paper' and/or 'tuned', found {list(params_sets)!r}")
+    rl_names = rl_policy_names()
+    if policies is None:
+        policies = CONTROLLERS + [p for p in rl_names if p not in CONTROLLERS]
+    else:
+        allowed = available_policies()
+        unknown = [p for p in policies if p not in allowed]
+        if unknown:
+            raise ValueError(f"policies: unknown policy name(s) {unknown}. Available: {allowed}")
+    if workers is None:
+        workers = max(1, min(2, os.cpu_count() or 1))
+    out = Path(out_dir)
+    notes: list[str] = []
+    active_sets = []
+    for ps in params_sets:
+        if ps == "tuned" and not controllers.TUNED_PARAMS_PATH.exists():
+            notes.append(f"params='tuned' skipped: {controllers.TUNED_PARAMS_PATH.name} does not exist yet "
+                         "(it is written by `puma560 tune`).")
+            continue
+        active_sets.append(ps)
+    paper_data = _paper_data()
+    onsets = list(paper_data["fault_onsets_s"])
+    onsets = [o for o in onsets if o < duration]
+
+    jobs = []
+    controller_policies = [p for p in policies if p in controllers.available()]
+    rl_policies = [p for p in policies if p not in controllers.available()]
+    for ps in active_sets:
+        for pol in controller_policies:
+            for scen, env_id in SCENARIOS.items():
+                jobs.append({"scenario": scen, "env_id": env_id, "env_kwargs": {}, "policy": pol, "params": ps,
+                             "seed": seed, "duration": duration, "trace": pol in FIGURE_POLICIES,
+                             "fault_onsets": onsets})
+    for pol in rl_policies:  # an RL policy's parameters are its weights: one set, named after it
+        for scen, env_id in SCENARIOS.items():
+            jobs.append({"scenario": scen, "env_id": env_id, "env_kwargs": {}, "policy": pol, "params": pol,
+                         "seed": seed, "duration": duration, "trace": True, "fault_onsets": onsets})
+    if not jobs:
+        raise ValueError("nothing to run: no parameter set available and no RL policy selected")
+    results = _run_jobs(jobs, workers=workers, progress=progress)
+    rows = [r["row"] for r in results]
+    traces = {(r["row"]["scenario"], r["row"]["policy"], r["row"]["params"]): r["trace"] for r in results if r["trace"]}
+
+    from .report import evaluate_claims, write_report
+
+    mech: dict[str, Any] = {}
+    if mechanism and "afismc_do" in controller_policies:
+        for ps in active_sets:
+            claims = evaluate_claims(rows, paper_data, params=ps)
+            needs = any(not c["holds"] and c["id"] in ("afismc_within_2x", "afismc_no_big_difference") for c in claims
+                        if c["holds"] is not None)
+            if needs:
+                mech[ps] = gain_fault_sweep(params=ps, duration=duration, seed=seed, workers=workers, progress=progress)
+
+    meta = {
+        "command": "puma560 paper",
+        "versions": io.versions(),
+        "seed": seed,
+        "duration_s": float(duration),
+        "control_dt_s": None,
+        "scenarios": SCENARIOS,
+        "params_sets": list(params_sets),
+        "params_sets_run": active_sets,
+        "policies": list(policies),
+        "notes": notes,
+        "fault_onsets_s": onsets,
+        "workers": workers,
+        "wall_s_runs": float(sum(r["wall_s"] for r in rows)),
+        "wall_s_total": None,
+        "env_kwargs": {k: __import__("envs").ENV_IDS[v] for k, v in SCENARIOS.items()},
+    }
+    import gymnasium as gym
+
+    probe = gym.make(SCENARIOS["normal"], duration=duration)
+    meta["control_dt_s"] = float(probe.unwrapped.control_dt)
+    meta["physics_dt_s"] = float(probe.unwrapped.physics_dt)
+    probe.close()
+
+    figure_files: dict[str, list[str]] = {}
+    if figures:
+        from .figures import draw_all
+
+        for ps in active_sets + rl_policies[:0]:
+            figure_files[ps] = draw_all(out / "figures" / ps, rows=rows, traces=traces, params=ps,
+                                        paper_data=paper_data, mechanism=mech.get(ps), rl_policies=rl_policies)
+    meta["figures"] = figure_files
+    meta["wall_s_total"] = float(time.perf_counter() - t_start)
+
+    io.atomic_write_json(out / "metrics.json", rows)
+    io.atomic_write_csv(out / "metrics.csv", rows, fieldnames=ROW_FIELDS + [k for k in rows[0] if k not in ROW_FIELDS])
+    io.atomic_write_json(out / "mechanism.json", mech)
+    io.atomic_write_json(out / "run.json", meta)
+    write_report(out)
+    return {"rows": rows, "meta": meta, "mechanism": mech}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="results/paper", help="output folder (default: results/paper)")
+    parser.add_argument("--duration", type=float, default=40.0, help="episode length, s (default: 40)")
+    parser.add_argument("--policies", default=None,
+                        help="comma-separated policy names (default: all controllers and shipped RL policies)")
+    parser.add_argument("--seed", type=int, default=0, help="env reset seed (default: 0)")
+    parser.add_argument("--params", default="paper,tuned",
+                        help="comma-separated parameter sets: paper, tuned (default: both; tuned is skipped "
+                             "with a note while controllers/tuned_params.json is missing)")
+    parser.add_argument("--workers", type=int, default=None, help="parallel processes (default: min(2, CPUs))")
+    parser.add_argument("--no-figures", action="store_true", help="skip the figures")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def main(args: argparse.Namespace) -> int:
+    from .policies import available_policies
+
+    policies = _parse_list(args.policies, available_policies(), "--policies")
+    params_sets = _parse_list(args.params, ["paper", "tuned"], "--params")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, found {args.workers}")
+    res = run_paper(args.out, duration=args.duration, policies=policies, seed=args.seed, params_sets=params_sets,
+                    workers=args.workers, progress=not args.no_progress, figures=not args.no_figures)
+    meta = res["meta"]
+    print(f"wrote {Path(args.out) / 'report.md'} ({len(res['rows'])} runs, {meta['wall_s_total']:.1f} s wall)")
+    for note in meta["notes"]:
+        print(f"note: {note}")
+    return 0

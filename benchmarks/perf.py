@@ -1,0 +1,225 @@
+"""``puma560 perf``: speed, measured as ratios to a bare ``mujoco.mj_step`` in the same run.
+
+This machine (and most CI machines) is noisy, so absolute rates mean little;
+every figure here is divided by the bare ``mj_step`` rate of the same model,
+measured in the same process just before.  Each rate is the best of
+``repeats`` timed blocks (the least disturbed one).
+
+Figures:
+
+* ``mj_step``: bare physics steps/s of the 3-joint model (the reference, ratio 1);
+* ``env.step`` of ``Puma560-v0`` and ``Puma560Fault-v0`` with all their effects,
+  through ``gym.make`` (the user's view) and on ``env.unwrapped`` (target: the
+  full ``Puma560Fault-v0`` ``env.step`` at >= 25 % of the bare rate);
+* ``predict`` per call of every controller, single-env and batched over 64 envs
+  (target: batched <= 4x single);
+* the closed loop of AFISMC-DO on ``Puma560Fault-v0`` (target >= 5 %);
+* the sweep's multi-process throughput against one process, when asked (``--sweep``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from typing import Any
+
+import numpy as np
+
+HELP = "measure speed as ratios to bare mujoco.mj_step in the same run"
+
+__all__ = ["measure", "format_table", "main", "add_arguments"]
+
+
+def _best_rate(fn, n: int, repeats: int) -> float:
+    """Best calls/s of ``fn(n)`` (which performs n operations) over ``repeats`` blocks."""
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn(n)
+        best = min(best, time.perf_counter() - t0)
+    return n / best
+
+
+def _bare_rate(n: int, repeats: int) -> float:
+    import mujoco
+
+    import envs
+
+    model = envs.load_model(3)
+    data = mujoco.MjData(model)
+    step = mujoco.mj_step
+
+    def run(k):
+        mujoco.mj_resetData(model, data)
+        for _ in range(k):
+            step(model, data)
+
+    return _best_rate(run, n, repeats)
+
+
+def _recorded_actions(env_id: str, n: int) -> np.ndarray:
+    """Torques of a CTC run, replayed open loop so the timing excludes any policy."""
+    import gymnasium as gym
+
+    import controllers
+
+    env = gym.make(env_id, duration=n * 1e-3 + 1.0)
+    ctrl = controllers.make_controller("ctc", env)
+    obs, _ = env.reset(seed=0)
+    actions = np.empty((n, env.unwrapped.active_joints))
+    start = np.array([True])
+    for k in range(n):
+        a, _ = ctrl.predict(obs, episode_start=start)
+        start = np.array([False])
+        actions[k] = a
+        obs, *_ = env.step(a)
+    env.close()
+    return actions
+
+
+def _env_rate(env_id: str, actions: np.ndarray, repeats: int, unwrapped: bool) -> float:
+    import gymnasium as gym
+
+    env = gym.make(env_id, duration=len(actions) * 1e-3 + 1.0)
+    target = env.unwrapped if unwrapped else env
+
+    def run(k):
+        target.reset(seed=0)
+        step = target.step
+        for a in actions[:k]:
+            step(a)
+
+    rate = _best_rate(run, len(actions), repeats)
+    env.close()
+    return rate
+
+
+def _predict_costs(names, n_calls: int, repeats: int, batch: int = 64) -> dict[str, dict[str, float]]:
+    import gymnasium as gym
+
+    import controllers
+
+    env = gym.make("Puma560Fault-v0", duration=1.0)
+    obs, _ = env.reset(seed=0)
+    out = {}
+    for name in names:
+        ctrl = controllers.make_controller(name, env)
+        single = obs.copy()
+        batched = np.repeat(obs[None, :], batch, axis=0)
+        ctrl.predict(single, episode_start=np.array([True]))
+
+        def one(k, c=ctrl, o=single):
+            for _ in range(k):
+                c.predict(o)
+
+        rate1 = _best_rate(one, n_calls, repeats)
+        ctrl_b = controllers.make_controller(name, env)
+        ctrl_b.predict(batched, episode_start=np.ones(batch, dtype=bool))
+
+        def many(k, c=ctrl_b, o=batched):
+            for _ in range(k):
+                c.predict(o)
+
+        rate_b = _best_rate(many, max(n_calls // 8, 10), repeats)
+        out[name] = {"single_us": 1e6 / rate1, "batched64_us": 1e6 / rate_b, "batched_over_single": rate1 / rate_b}
+    env.close()
+    return out
+
+
+def _closed_loop_rate(name: str, env_id: str, n: int, repeats: int) -> float:
+    import gymnasium as gym
+
+    import controllers
+
+    env = gym.make(env_id, duration=n * 1e-3 + 1.0)
+    ctrl = controllers.make_controller(name, env)
+
+    def run(k):
+        obs, _ = env.reset(seed=0)
+        a, _ = ctrl.predict(obs, episode_start=np.array([True]))
+        predict, step = ctrl.predict, env.step
+        for _ in range(k):
+            obs, _, term, trunc, _ = step(a)
+            a, _ = predict(obs)
+
+    rate = _best_rate(run, n, repeats)
+    env.close()
+    return rate
+
+
+def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, sweep: bool = False) -> dict[str, Any]:
+    """All figures of ``puma560 perf`` as a dict (rates in steps/s, ratios to bare mj_step)."""
+    import controllers
+
+    bare = _bare_rate(steps * 5, repeats)
+    result: dict[str, Any] = {"bare_mj_step_per_s": bare, "steps": steps, "repeats": repeats}
+    envs_out = {}
+    for env_id in ("Puma560-v0", "Puma560Fault-v0"):
+        actions = _recorded_actions(env_id, steps)
+        for unwrapped in (False, True):
+            rate = _env_rate(env_id, actions, repeats, unwrapped)
+            key = f"{env_id}{' (unwrapped)' if unwrapped else ''}"
+            envs_out[key] = {"steps_per_s": rate, "ratio_to_bare": rate / bare}
+    result["env_step"] = envs_out
+    names = controllers_to_time or [n for n in controllers.available()]
+    result["predict"] = {
+        name: {**c, "single_ratio_to_bare_step": c["single_us"] * 1e-6 * bare}
+        for name, c in _predict_costs(names, max(steps // 10, 200), repeats).items()
+    }
+    loop = _closed_loop_rate("afismc_do", "Puma560Fault-v0", steps, repeats)
+    result["closed_loop"] = {"afismc_do on Puma560Fault-v0": {"steps_per_s": loop, "ratio_to_bare": loop / bare}}
+    if sweep:
+        from benchmarks.sweep import sweep_throughput
+
+        result["sweep"] = sweep_throughput()
+    result["targets"] = {
+        "env_step_fault >= 25% of bare": envs_out["Puma560Fault-v0"]["ratio_to_bare"] >= 0.25,
+        "afismc_do closed loop >= 5% of bare": loop / bare >= 0.05,
+        "batched64 predict <= 4x single (afismc_do)": result["predict"].get("afismc_do", {}).get(
+            "batched_over_single", float("inf")) <= 4.0,
+    }
+    return result
+
+
+def format_table(result: dict[str, Any]) -> str:
+    bare = result["bare_mj_step_per_s"]
+    lines = [f"bare mujoco.mj_step (3-joint PUMA 560): {bare:,.0f} steps/s  (ratio 1.000)", ""]
+    lines.append(f"{'env.step':<38} {'steps/s':>12} {'ratio':>8}")
+    for key, v in result["env_step"].items():
+        lines.append(f"{key:<38} {v['steps_per_s']:>12,.0f} {v['ratio_to_bare']:>8.3f}")
+    lines.append("")
+    lines.append(f"{'predict (per call)':<20} {'single us':>10} {'x bare step':>12} {'batch64 us':>11} {'batch/single':>13}")
+    for name, v in result["predict"].items():
+        lines.append(f"{name:<20} {v['single_us']:>10.1f} {v['single_ratio_to_bare_step']:>12.1f} "
+                     f"{v['batched64_us']:>11.1f} {v['batched_over_single']:>13.2f}")
+    lines.append("")
+    for key, v in result["closed_loop"].items():
+        lines.append(f"closed loop {key}: {v['steps_per_s']:,.0f} steps/s, ratio {v['ratio_to_bare']:.3f}")
+    if "sweep" in result:
+        lines.append(f"sweep: {json.dumps(result['sweep'])}")
+    lines.append("")
+    for key, ok in result["targets"].items():
+        lines.append(f"target {key}: {'met' if ok else 'NOT met'}")
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--steps", type=int, default=20000, help="steps per timed block (default 20000)")
+    parser.add_argument("--repeats", type=int, default=3, help="timed blocks per figure; the best is kept (default 3)")
+    parser.add_argument("--sweep", action="store_true", help="also measure the sweep's multi-process throughput")
+    parser.add_argument("--out", help="also write the figures as JSON to this file")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.steps < 100:
+        raise ValueError(f"--steps must be at least 100, got {args.steps}")
+    if args.repeats < 1:
+        raise ValueError(f"--repeats must be at least 1, got {args.repeats}")
+    result = measure(steps=args.steps, repeats=args.repeats, sweep=args.sweep)
+    print(format_table(result))
+    if args.out:
+        from benchmarks.io import atomic_write_json, versions
+
+        atomic_write_json(args.out, {**result, "versions": versions()})
+    return 0

@@ -1,0 +1,757 @@
+"""``puma560 sweep``: Monte Carlo robustness sweeps over fault and disturbance scenarios.
+
+Every policy runs one episode on each of ``n`` scenarios drawn from a documented
+distribution (:data:`envs.scenarios.DEFAULT_DISTRIBUTION`, mirrored by
+``benchmarks/scenarios_default.yaml``; a YAML file overrides any key).  The
+scenario of index ``i`` is drawn with a generator seeded by ``(seed, i)`` only, so it
+is the same for every policy, every backend, every worker count and every ``n``
+(a sweep of 200 scenarios extends a sweep of 100).
+
+Each (scenario, policy) pair is one task, run by :func:`run_task` in a worker:
+``gym.make("Puma560-v0", duration=..., faults=..., disturbances=...)`` (friction (68)
+stays on; the paper's load (69) is one of the scenario's disturbances), one episode
+with the episode seed of the scenario (:func:`benchmarks.evaluate.evaluate`,
+``record=False``), and its metrics (:func:`benchmarks.metrics.episode_metrics`).
+
+Results
+-------
+``DIR/results.csv``, append-only, one row per (scenario, policy), written as each task
+finishes (one fsynced line, :func:`benchmarks.io.append_csv_row`).  Columns
+(:data:`RESULT_COLUMNS`):
+
+==================  ======================================================================
+scenario_index      index ``i`` of the scenario in the sweep (0-based)
+scenario_id         :func:`envs.scenario_id` of the scenario spec (SHA-256 of canonical JSON)
+policy              the policy name
+seed                the sweep seed
+episode_seed        the env reset seed of this scenario (from ``(seed, i)``)
+duration_s          episode length, s
+n_steps             control steps run (fewer than ``duration / control_dt`` if it diverged)
+diverged            True if the simulation diverged (the env terminated the episode)
+rmse_mean           mean over the joints of the per-joint RMSE, rad
+rmse_1 .. rmse_3    RMSE of ``e = q - q_d`` per joint over the steps run, rad (the paper's E1-E3;
+                    :func:`benchmarks.metrics.rmse`)
+max_abs_error       largest ``|e_j|`` over the episode and the joints, rad
+recovery_s          worst, over the fault onsets and joints, of the time after the onset until
+                    ``|e_j|`` is back within its band for good (:mod:`benchmarks.metrics`: band
+                    ``max(2 x pre-fault RMSE, 1 mrad)``, window up to the next onset), s;
+                    empty without a fault or when not recovered
+recovered           True/False with a fault (False if a joint is outside its band at the end of
+                    a window, or the run diverged); empty without a fault
+n_faults            number of actuator faults of the scenario
+fault_types         their types, joined by ``+`` (empty without a fault)
+scenario            the scenario spec as JSON: ``{"faults": [...], "disturbances": [...]}``
+wall_s              wall time of the task (env construction, episode and metrics), s
+==================  ======================================================================
+
+Resume: a rerun reads ``results.csv``, skips every (scenario_index, policy) already
+there (after checking that the stored ``scenario_id`` is the one it would draw, so a
+changed seed, duration or distribution is refused instead of mixed in) and runs the
+rest.  A truncated last line (an interruption mid-write) is dropped.  An interrupted
+sweep therefore loses only the tasks in flight.
+
+Backends
+--------
+``local``: a :class:`concurrent.futures.ProcessPoolExecutor` (``forkserver`` start
+method where available, else ``spawn``: never ``fork`` after MuJoCo is loaded), with a
+tqdm progress bar; ``workers=1`` runs in the calling process.  ``ray``: the same
+:func:`run_task` as Ray tasks, on ``ray.init(address)`` or a local Ray
+(``pip install .[ray]``).  Both give bit-identical metrics for the same seed.
+
+Throughput
+----------
+``closed-loop env steps/s`` over the whole sweep (all tasks run by this invocation,
+divided by its wall time, pool start-up included).  With ``single_process_tasks=k``
+the first ``k`` tasks run in the calling process first, which measures the
+single-process rate in the same run; :func:`sweep_throughput` times the same task set
+with 1 and with K workers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import difflib
+import json
+import math
+import os
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+HELP = "Monte Carlo robustness sweep of policies over fault/disturbance scenarios (local pool or Ray)"
+
+__all__ = [
+    "ENV_ID",
+    "RESULT_COLUMNS",
+    "DEFAULT_SCENARIOS_PATH",
+    "load_distribution",
+    "make_scenarios",
+    "make_tasks",
+    "run_task",
+    "run_sweep",
+    "read_results",
+    "sweep_throughput",
+    "add_arguments",
+    "main",
+]
+
+#: The env every scenario runs on (friction (68) on; the faults and disturbances are the scenario's).
+ENV_ID = "Puma560-v0"
+N_JOINTS = 3
+DEFAULT_SCENARIOS_PATH = Path(__file__).resolve().with_name("scenarios_default.yaml")
+
+RESULT_COLUMNS = (
+    "scenario_index", "scenario_id", "policy", "seed", "episode_seed", "duration_s", "n_steps", "diverged",
+    "rmse_mean", *(f"rmse_{j + 1}" for j in range(N_JOINTS)), "max_abs_error", "recovery_s", "recovered",
+    "n_faults", "fault_types", "scenario", "wall_s",
+)
+#: Columns that must be equal between backends and reruns (everything but timing).
+DETERMINISTIC_COLUMNS = tuple(c for c in RESULT_COLUMNS if c != "wall_s")
+
+_CONFIG_NAME = "sweep.json"
+_RESULTS_NAME = "results.csv"
+
+
+# --------------------------------------------------------------------------- scenarios
+
+
+class _UniqueKeyLoader:
+    """Builds a yaml SafeLoader subclass that rejects duplicate keys (PyYAML keeps the last silently)."""
+
+    _cls = None
+
+    @classmethod
+    def get(cls):
+        if cls._cls is None:
+            import yaml
+
+            class Loader(yaml.SafeLoader):
+                pass
+
+            def construct_mapping(loader, node, deep=False):
+                seen = set()
+                for key_node, _ in node.value:
+                    key = loader.construct_object(key_node, deep=deep)
+                    if key in seen:
+                        raise ValueError(
+                            f"duplicate key {key!r} (line {key_node.start_mark.line + 1}); give each key once"
+                        )
+                    seen.add(key)
+                return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+            Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, construct_mapping)
+            cls._cls = Loader
+        return cls._cls
+
+
+def load_distribution(path: str | os.PathLike | None) -> dict[str, Any]:
+    """Read a scenario-distribution YAML file and validate it.
+
+    Parameters
+    ----------
+    path : path or None
+        A YAML mapping of overrides of :data:`envs.scenarios.DEFAULT_DISTRIBUTION`
+        (any subset of its keys).  None: the documented defaults
+        (``benchmarks/scenarios_default.yaml``).
+
+    Returns
+    -------
+    dict
+        The full validated distribution (defaults merged with the file).
+
+    Raises
+    ------
+    ValueError
+        Unreadable or non-YAML file, a top level that is not a mapping, a duplicate,
+        non-string, empty or unknown key, or a value the sampler rejects; the message
+        names the file and the key.
+    """
+    import yaml
+
+    from envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
+
+    path = DEFAULT_SCENARIOS_PATH if path is None else Path(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ValueError(f"--scenarios: cannot read {path}: {exc.strerror or exc}") from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader.get())  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        raise ValueError(f"scenario file {path}: not valid YAML: {exc}") from None
+    except ValueError as exc:
+        raise ValueError(f"scenario file {path}: {exc}") from None
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ValueError(
+            f"scenario file {path}: the top level must be a mapping of distribution keys "
+            f"(allowed: {sorted(DEFAULT_DISTRIBUTION)}), got {type(data).__name__}"
+        )
+    for key, value in data.items():
+        if not isinstance(key, str):
+            raise ValueError(f"scenario file {path}: key {key!r} must be a string; allowed: {sorted(DEFAULT_DISTRIBUTION)}")
+        if key not in DEFAULT_DISTRIBUTION:
+            close = difflib.get_close_matches(key, list(DEFAULT_DISTRIBUTION), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ValueError(
+                f"scenario file {path}: unknown key {key!r}{hint}; allowed: {sorted(DEFAULT_DISTRIBUTION)}"
+            )
+        if value is None:
+            raise ValueError(f"scenario file {path}: {key} has no value (give {DEFAULT_DISTRIBUTION[key]!r} or similar)")
+    try:
+        sampler = ScenarioSampler(dict(data))
+    except ValueError as exc:
+        raise ValueError(f"scenario file {path}: {exc}") from None
+    return sampler.distribution
+
+
+def _scenario_seeds(seed: int, index: int) -> tuple[np.random.SeedSequence, int]:
+    """(sampler seed sequence, env reset seed) of scenario ``index``: a function of (seed, index) only."""
+    root = np.random.SeedSequence(entropy=int(seed), spawn_key=(int(index),))
+    draw, episode = root.spawn(2)
+    return draw, int(episode.generate_state(1, dtype=np.uint32)[0])
+
+
+def make_scenarios(n: int, *, seed: int, duration: float, distribution: Mapping[str, Any] | None = None,
+                   start: int = 0) -> list[dict[str, Any]]:
+    """Scenarios ``start .. start + n - 1`` of a sweep.
+
+    Scenario ``i`` is drawn by ``envs.ScenarioSampler(distribution).sample`` with a
+    generator seeded by ``(seed, i)`` alone.
+
+    Returns
+    -------
+    list of dict
+        ``{"index", "id", "spec", "episode_seed"}`` with ``spec = {"faults": [...],
+        "disturbances": [...]}`` and ``id = envs.scenario_id(spec)``.
+    """
+    from envs.scenarios import ScenarioSampler, scenario_id
+
+    _check_int(n, "n", lo=0)
+    _check_int(seed, "seed", lo=0)
+    sampler = ScenarioSampler(distribution)
+    out = []
+    for i in range(start, start + n):
+        draw, episode_seed = _scenario_seeds(seed, i)
+        spec = sampler.sample(np.random.default_rng(draw), duration=float(duration), active_joints=N_JOINTS)
+        out.append({"index": i, "id": scenario_id(spec), "spec": spec, "episode_seed": episode_seed})
+    return out
+
+
+def make_tasks(scenarios: Sequence[Mapping[str, Any]], policies: Sequence[str], *, seed: int,
+               duration: float) -> list[dict[str, Any]]:
+    """One task per (scenario, policy), scenario-major (every policy of scenario 0 first)."""
+    return [
+        {"scenario_index": s["index"], "scenario_id": s["id"], "scenario": s["spec"], "episode_seed": s["episode_seed"],
+         "policy": p, "seed": int(seed), "duration": float(duration)}
+        for s in scenarios for p in policies
+    ]
+
+
+# --------------------------------------------------------------------------- one task
+
+
+def _make_env(scenario: Mapping[str, Any], duration: float):
+    import gymnasium as gym
+
+    import envs  # noqa: F401 - registers the ids
+
+    return gym.make(ENV_ID, duration=float(duration), faults=list(scenario["faults"]),
+                    disturbances=list(scenario["disturbances"]))
+
+
+def _make_policy(name: str, env):
+    from benchmarks.policies import load_policy
+
+    return load_policy(name, env)
+
+
+def _fault_onsets(scenario: Mapping[str, Any]) -> list[float]:
+    """Distinct onsets of the scenario's faults, s (from the spec, so an intermittent
+    fault's later windows are not counted as new faults)."""
+    return sorted({float(f.get("onset", 0.0) or 0.0) for f in scenario["faults"]})
+
+
+def scenario_recovery(metrics: Mapping[str, Any]) -> tuple[float | None, bool | None]:
+    """(recovery_s, recovered) of a scenario from :func:`benchmarks.metrics.episode_metrics`.
+
+    ``recovery_s`` is the worst, over the fault onsets and the joints, of the metrics'
+    recovery time (the time after an onset until ``|e_j|`` is back within its band for
+    good; band ``max(2 x pre-fault RMSE, 1 mrad)``, see :mod:`benchmarks.metrics`).
+    ``(None, None)`` without a fault; ``(None, False)`` if some joint did not recover
+    before the next onset or the end, or the run diverged.
+    """
+    faults = metrics["faults"]
+    if not faults:
+        return None, None
+    times = [x for f in faults for x in f["recovery_s"]]
+    if metrics["diverged"] or any(x is None for x in times):
+        return None, False
+    return float(max(times)), True
+
+
+def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
+    """Run one (scenario, policy) task and return its results row (see :data:`RESULT_COLUMNS`).
+
+    A plain module-level function of plain data, so the local pool and Ray run the
+    very same code.
+    """
+    from benchmarks.evaluate import evaluate
+    from benchmarks.metrics import episode_metrics
+
+    t0 = time.perf_counter()
+    scenario = task["scenario"]
+    env = _make_env(scenario, task["duration"])
+    try:
+        policy = _make_policy(task["policy"], env)
+        result = evaluate(policy, env, seed=int(task["episode_seed"]), record=False, policy_name=task["policy"])
+    finally:
+        env.close()
+    m = episode_metrics(result, fault_onsets=_fault_onsets(scenario))
+    recovery_s, recovered = scenario_recovery(m)
+    row = {
+        "scenario_index": int(task["scenario_index"]),
+        "scenario_id": task["scenario_id"],
+        "policy": task["policy"],
+        "seed": int(task["seed"]),
+        "episode_seed": int(task["episode_seed"]),
+        "duration_s": float(task["duration"]),
+        "n_steps": int(m["steps"]),
+        "diverged": bool(m["diverged"]),
+        "rmse_mean": m["rmse_mean"],
+        **{f"rmse_{j + 1}": float(m["rmse"][j]) for j in range(N_JOINTS)},
+        "max_abs_error": float(max(m["max_abs_error"])),
+        "recovery_s": recovery_s,
+        "recovered": recovered,
+        "n_faults": len(scenario["faults"]),
+        "fault_types": "+".join(f["type"] for f in scenario["faults"]),
+        "scenario": json.dumps(scenario, sort_keys=True, separators=(",", ":")),
+        "wall_s": time.perf_counter() - t0,
+    }
+    return row
+
+
+# --------------------------------------------------------------------------- results file
+
+
+def _parse_row(row: Mapping[str, str]) -> dict[str, Any]:
+    """Types of a csv row (raises on a malformed row)."""
+    out: dict[str, Any] = dict(row)
+    for key in ("scenario_index", "seed", "episode_seed", "n_steps", "n_faults"):
+        out[key] = int(row[key])
+    for key in ("duration_s", "rmse_mean", *(f"rmse_{j + 1}" for j in range(N_JOINTS)), "max_abs_error", "wall_s"):
+        out[key] = float(row[key])
+    for key in ("diverged", "recovered"):
+        if row[key] not in ("True", "False", ""):
+            raise ValueError(f"{key}={row[key]!r}")
+        out[key] = None if row[key] == "" else row[key] == "True"
+    out["recovery_s"] = None if row["recovery_s"] == "" else float(row["recovery_s"])
+    out["scenario"] = json.loads(row["scenario"])
+    return out
+
+
+def read_results(path: str | os.PathLike, *, repair: bool = False) -> list[dict[str, Any]]:
+    """Rows of a sweep's ``results.csv``, typed (see :data:`RESULT_COLUMNS`).
+
+    A last line cut by an interruption (no final newline, or a row that does not
+    parse) is dropped; with ``repair=True`` it is also removed from the file
+    (atomically), so that appending continues on a clean line.  A malformed row
+    elsewhere, or a different header, raises ``ValueError``.
+    """
+    from benchmarks.io import atomic_write_text
+
+    path = Path(path)
+    if not path.exists() or path.stat().st_size == 0:
+        return []
+    text = path.read_text(encoding="utf-8")
+    lines = text.splitlines(keepends=True)
+    dropped = False
+    if lines and not lines[-1].endswith("\n"):
+        lines.pop()
+        dropped = True
+    if not lines:
+        if repair:
+            path.unlink()
+        return []
+    reader = csv.reader(lines)
+    header = next(reader)
+    if tuple(header) != RESULT_COLUMNS:
+        raise ValueError(f"{path}: unexpected header {header}; expected {list(RESULT_COLUMNS)} (a results.csv of another version?)")
+    rows = []
+    raw = list(reader)
+    for k, values in enumerate(raw):
+        try:
+            if len(values) != len(RESULT_COLUMNS):
+                raise ValueError(f"{len(values)} fields, expected {len(RESULT_COLUMNS)}")
+            rows.append(_parse_row(dict(zip(RESULT_COLUMNS, values))))
+        except (ValueError, KeyError, json.JSONDecodeError) as exc:
+            if k == len(raw) - 1:
+                dropped = True
+                lines.pop()
+                break
+            raise ValueError(f"{path}: row {k + 2} is malformed ({exc}); only the last row may be cut") from None
+    if dropped and repair:
+        atomic_write_text(path, "".join(lines))
+    return rows
+
+
+# --------------------------------------------------------------------------- backends
+
+
+def _worker_init() -> None:
+    """One thread per worker: the workers are the parallelism."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = "1"
+    import sys
+
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+def _local_context():
+    import multiprocessing as mp
+
+    methods = mp.get_all_start_methods()
+    if "forkserver" in methods:
+        ctx = mp.get_context("forkserver")
+        # The fork server imports these once; every worker forks from it, already loaded.
+        ctx.set_forkserver_preload(["benchmarks.sweep", "envs", "controllers"])
+        return ctx
+    return mp.get_context("spawn")
+
+
+def _run_local(tasks: list[dict], workers: int, on_row) -> None:
+    if workers == 1:
+        for task in tasks:
+            on_row(run_task(task))
+        return
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_local_context(), initializer=_worker_init)
+    try:
+        # Keep at most 2 tasks per worker queued: an interruption then loses only those in flight.
+        pending: set = set()
+        it = iter(tasks)
+        for task in it:
+            pending.add(pool.submit(run_task, task))
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                on_row(fut.result())
+                task = next(it, None)
+                if task is not None:
+                    pending.add(pool.submit(run_task, task))
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_ray(tasks: list[dict], workers: int, address: str | None, on_row) -> None:
+    try:
+        import ray
+    except ModuleNotFoundError:
+        raise ValueError("--backend ray needs Ray: pip install '.[ray]' (or pip install 'ray>=2.30')") from None
+    started = False
+    if not ray.is_initialized():
+        if address:
+            ray.init(address=address, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                     runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}})
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        pending = [remote.remote(t) for t in tasks]
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                on_row(ray.get(done[0]))
+        except BaseException:
+            for ref in pending:
+                with contextlib.suppress(Exception):
+                    ray.cancel(ref, force=True)
+            raise
+    finally:
+        if started:
+            ray.shutdown()
+
+
+# --------------------------------------------------------------------------- the sweep
+
+
+def _check_int(value: Any, name: str, *, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
+        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
+    return int(value)
+
+
+def _check_policies(policies: Sequence[str] | str, duration: float) -> list[str]:
+    if isinstance(policies, str):
+        policies = [p.strip() for p in policies.split(",")]
+    policies = [p for p in policies if p]
+    if not policies:
+        raise ValueError("policies must name at least one policy (e.g. --policies pid,afismc_do)")
+    if len(set(policies)) != len(policies):
+        raise ValueError(f"policies must not repeat a name, got {policies}")
+    env = _make_env({"faults": [], "disturbances": []}, duration)
+    try:
+        for p in policies:  # fail here, with the list of names, not inside a worker
+            _make_policy(p, env)
+    finally:
+        env.close()
+    return list(policies)
+
+
+def run_sweep(
+    policies: Sequence[str] | str,
+    n: int,
+    *,
+    out: str | os.PathLike,
+    scenarios: str | os.PathLike | Mapping[str, Any] | None = None,
+    duration: float = 10.0,
+    seed: int = 0,
+    backend: str = "local",
+    workers: int | None = None,
+    ray_address: str | None = None,
+    single_process_tasks: int = 0,
+    progress: bool = True,
+    max_tasks: int | None = None,
+    report: bool = True,
+) -> dict[str, Any]:
+    """Run (or resume) a sweep and write ``out/results.csv``, ``out/sweep.json`` and the report.
+
+    Parameters
+    ----------
+    policies : list of str or comma-separated str
+        Policy names (``benchmarks.policies.load_policy`` / ``controllers.available()``).
+    n : int
+        Number of scenarios (indices ``0 .. n-1``).
+    out : path
+        Output folder.
+    scenarios : path, mapping or None
+        A distribution YAML file (see :func:`load_distribution`), a mapping of overrides,
+        or None for the defaults.
+    duration : float
+        Episode length, s.
+    seed : int
+        Sweep seed: scenario ``i`` and its env seed depend only on ``(seed, i)``.
+    backend : {"local", "ray"}
+    workers : int, optional
+        Processes (local) or Ray CPUs of a local Ray; default ``os.cpu_count()``.
+    ray_address : str, optional
+        Connect to this Ray cluster instead of starting a local one.
+    single_process_tasks : int
+        Run the first this-many pending tasks in this process before the parallel phase,
+        to measure the single-process rate in the same run (their rows are kept).
+    progress : bool
+        Show a tqdm progress bar.
+    max_tasks : int, optional
+        Stop after this many new tasks (a partial sweep; used to test resuming).
+    report : bool
+        Write the summary report and figures (:mod:`benchmarks.sweep_report`).
+
+    Returns
+    -------
+    dict
+        ``n_done`` (rows now in results.csv), ``n_new`` (tasks run now), ``n_skipped``,
+        ``throughput`` (see :func:`_throughput`), ``out``.
+    """
+    from benchmarks.io import append_csv_row, atomic_write_json, versions
+
+    n = _check_int(n, "n", lo=1)
+    seed = _check_int(seed, "seed", lo=0)
+    if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    if backend not in ("local", "ray"):
+        raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
+    workers = _check_int(os.cpu_count() or 1 if workers is None else workers, "workers", lo=1)
+    single_process_tasks = _check_int(single_process_tasks, "single_process_tasks", lo=0)
+    if max_tasks is not None:
+        max_tasks = _check_int(max_tasks, "max_tasks", lo=0)
+    if isinstance(scenarios, Mapping):
+        from envs.scenarios import ScenarioSampler
+
+        distribution = ScenarioSampler(scenarios).distribution
+        scenarios_source = "mapping"
+    else:
+        distribution = load_distribution(scenarios)
+        scenarios_source = str(scenarios) if scenarios is not None else str(DEFAULT_SCENARIOS_PATH)
+    policies = _check_policies(policies, float(duration))
+
+    out = Path(out)
+    results_path = out / _RESULTS_NAME
+    config_path = out / _CONFIG_NAME
+    config = {"env": ENV_ID, "seed": seed, "duration_s": float(duration), "distribution": distribution}
+    if config_path.exists():
+        old = json.loads(config_path.read_text())
+        for key in ("env", "seed", "duration_s", "distribution"):
+            if old.get(key) != json.loads(json.dumps(config[key])):
+                raise ValueError(
+                    f"{out} holds a sweep with a different {key} ({old.get(key)!r}, now {config[key]!r}); "
+                    "use another --out, or the same settings to resume"
+                )
+    existing = read_results(results_path, repair=True)
+
+    scen = make_scenarios(n, seed=seed, duration=float(duration), distribution=distribution)
+    ids = {s["index"]: s["id"] for s in scen}
+    done: set[tuple[int, str]] = set()
+    for row in existing:
+        i = row["scenario_index"]
+        if i in ids and ids[i] != row["scenario_id"]:
+            raise ValueError(
+                f"{results_path}: scenario {i} has id {row['scenario_id']} but this sweep draws {ids[i]}; "
+                "the file was made with other settings; use another --out"
+            )
+        done.add((i, row["policy"]))
+    tasks = [t for t in make_tasks(scen, policies, seed=seed, duration=float(duration))
+             if (t["scenario_index"], t["policy"]) not in done]
+    n_skipped = len(policies) * n - len(tasks)
+    if max_tasks is not None:
+        tasks = tasks[:max_tasks]
+
+    started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    atomic_write_json(config_path, {**config, "scenarios_source": scenarios_source, "created": started,
+                                    "versions": versions()})
+
+    bar = None
+    if progress and tasks:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(tasks), desc=f"sweep ({backend}, {workers} workers)", unit="run")
+    timing = {"steps": 0, "tasks": 0}
+
+    def on_row(row: dict) -> None:
+        append_csv_row(results_path, row, RESULT_COLUMNS)
+        timing["steps"] += row["n_steps"]
+        timing["tasks"] += 1
+        if bar is not None:
+            bar.update(1)
+
+    t_start = time.perf_counter()
+    single = None
+    try:
+        k = min(single_process_tasks, len(tasks))
+        if k:
+            for task in tasks[:k]:
+                on_row(run_task(task))
+            single = {"tasks": k, "steps": timing["steps"], "wall_s": time.perf_counter() - t_start}
+        rest = tasks[k:]
+        t_par = time.perf_counter()
+        steps_before = timing["steps"]
+        if rest:
+            if backend == "local":
+                _run_local(rest, workers, on_row)
+            else:
+                _run_ray(rest, workers, ray_address, on_row)
+        parallel = {"tasks": len(rest), "steps": timing["steps"] - steps_before, "wall_s": time.perf_counter() - t_par}
+    finally:
+        if bar is not None:
+            bar.close()
+    wall = time.perf_counter() - t_start
+    throughput = _throughput(timing["steps"], wall, backend=backend, workers=workers, single=single,
+                             parallel=parallel, tasks=timing["tasks"])
+    summary = {"out": str(out), "n_new": timing["tasks"], "n_skipped": n_skipped,
+               "n_done": len(read_results(results_path)), "throughput": throughput}
+    # The run log keeps every invocation's measured throughput.
+    prev = json.loads((out / "runs.json").read_text()) if (out / "runs.json").exists() else []
+    prev.append({"started": started, "policies": policies, "n": n, **{k: v for k, v in summary.items() if k != "out"}})
+    atomic_write_json(out / "runs.json", prev)
+    if report:
+        from benchmarks.sweep_report import write_report
+
+        summary["report"] = str(write_report(out))
+    return summary
+
+
+def _throughput(steps: int, wall: float, *, backend: str, workers: int, single: dict | None,
+                parallel: dict, tasks: int) -> dict[str, Any]:
+    """Measured closed-loop steps/s of this invocation (None where nothing ran)."""
+    rate = lambda d: d["steps"] / d["wall_s"] if d and d["steps"] and d["wall_s"] > 0 else None  # noqa: E731
+    out = {"backend": backend, "workers": workers, "tasks": tasks, "env_steps": steps, "wall_s": wall,
+           "steps_per_s": steps / wall if steps and wall > 0 else None,
+           "parallel_phase": {**parallel, "steps_per_s": rate(parallel)}}
+    if single is not None:
+        out["single_process"] = {**single, "steps_per_s": rate(single)}
+        if out["parallel_phase"]["steps_per_s"] and out["single_process"]["steps_per_s"]:
+            out["speedup_parallel_over_single"] = out["parallel_phase"]["steps_per_s"] / out["single_process"]["steps_per_s"]
+    return out
+
+
+def sweep_throughput(*, policies: Sequence[str] = ("pid", "afismc_do"), n: int = 8, duration: float = 3.0,
+                     workers: int | None = None, backend: str = "local", seed: int = 0) -> dict[str, Any]:
+    """Sweep throughput with ``workers`` processes against one process, measured in the same call.
+
+    The same ``n`` scenarios x ``policies`` are swept twice into temporary folders:
+    once with ``workers=1`` (in this process) and once with ``workers`` (default
+    ``os.cpu_count()``) on ``backend``.  The parallel figure includes the pool start-up.
+
+    Returns
+    -------
+    dict
+        ``single_steps_per_s``, ``parallel_steps_per_s``, ``speedup``, ``workers``,
+        ``env_steps`` (per sweep), ``identical`` (the two sweeps' metrics are equal), ``target_1_7x_met``
+        (only meaningful with 2 workers on 2 idle cores).
+    """
+    import tempfile
+
+    workers = _check_int(os.cpu_count() or 1 if workers is None else workers, "workers", lo=1)
+    with tempfile.TemporaryDirectory(prefix="puma560-sweep-perf-") as tmp:
+        one = run_sweep(policies, n, out=Path(tmp) / "one", duration=duration, seed=seed, workers=1,
+                        progress=False, report=False)
+        many = run_sweep(policies, n, out=Path(tmp) / "many", duration=duration, seed=seed, workers=workers,
+                         backend=backend, progress=False, report=False)
+        key = lambda r: (r["scenario_index"], r["policy"])  # noqa: E731
+        a = sorted(read_results(Path(tmp) / "one" / _RESULTS_NAME), key=key)
+        b = sorted(read_results(Path(tmp) / "many" / _RESULTS_NAME), key=key)
+        identical = [{c: r[c] for c in DETERMINISTIC_COLUMNS} for r in a] == [
+            {c: r[c] for c in DETERMINISTIC_COLUMNS} for r in b]
+    s1, sk = one["throughput"]["steps_per_s"], many["throughput"]["steps_per_s"]
+    return {"backend": backend, "workers": workers, "tasks": one["n_new"], "env_steps": one["throughput"]["env_steps"],
+            "single_steps_per_s": s1, "parallel_steps_per_s": sk, "speedup": sk / s1,
+            "identical": identical, "target_1_7x_met": bool(sk / s1 >= 1.7)}
+
+
+# --------------------------------------------------------------------------- CLI
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policies", required=True, help="comma-separated policy names, e.g. pid,nftsmc,afismc_do")
+    parser.add_argument("--n", type=int, required=True, help="number of scenarios")
+    parser.add_argument("--scenarios", help="YAML distribution overrides (default: benchmarks/scenarios_default.yaml)")
+    parser.add_argument("--duration", type=float, default=10.0, help="episode length, s (default 10)")
+    parser.add_argument("--seed", type=int, default=0, help="sweep seed (default 0)")
+    parser.add_argument("--backend", choices=("local", "ray"), default="local", help="process pool or Ray (default local)")
+    parser.add_argument("--ray-address", help="address of a running Ray cluster (default: start a local Ray)")
+    parser.add_argument("--workers", type=int, help="worker processes / local Ray CPUs (default: all cores)")
+    parser.add_argument("--out", default="results/sweep", help="output folder (default results/sweep)")
+    parser.add_argument("--single-process-tasks", type=int, default=None,
+                        help="run this many tasks in-process first to measure the single-process rate "
+                             "(default: one per policy when workers > 1)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    single = args.single_process_tasks
+    if single is None:
+        single = len([p for p in args.policies.split(",") if p.strip()]) if workers > 1 else 0
+    summary = run_sweep(args.policies, args.n, out=args.out, scenarios=args.scenarios, duration=args.duration,
+                        seed=args.seed, backend=args.backend, workers=workers, ray_address=args.ray_address,
+                        single_process_tasks=single, progress=not args.no_progress)
+    tp = summary["throughput"]
+    print(f"{summary['n_new']} runs done now, {summary['n_skipped']} skipped (already in {args.out}/results.csv)")
+    if tp["steps_per_s"]:
+        line = f"throughput: {tp['steps_per_s']:,.0f} closed-loop steps/s over the sweep ({tp['backend']}, {tp['workers']} workers)"
+        if "speedup_parallel_over_single" in tp:
+            line += (f"; single process {tp['single_process']['steps_per_s']:,.0f} steps/s, parallel phase "
+                     f"{tp['parallel_phase']['steps_per_s']:,.0f} steps/s = {tp['speedup_parallel_over_single']:.2f}x")
+        print(line)
+    print(f"report: {summary['report']}")
+    return 0
