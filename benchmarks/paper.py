@@ -95,8 +95,6 @@ def lumped_disturbance(result: Any) -> np.ndarray:
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``{"scenario", "env_id", "env_kwargs", "policy", "params", "seed", "duration",
     "trace", "progress", "position", "fault_onsets"}`` -> ``{"row", "trace"}``."""
-    import gymnasium as gym
-
     import envs  # noqa: F401  (registers the ids)
 
     from .evaluate import evaluate, make_env
@@ -111,7 +109,6 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
                           policy_name=job["policy"])
     finally:
         env.close()
-    del gym
     m = episode_metrics(result, fault_onsets=job.get("fault_onsets"))
     row: dict[str, Any] = {
         "scenario": job["scenario"],
@@ -357,7 +354,7 @@ def run_paper(
     if figures:
         from .figures import draw_all
 
-        for ps in active_sets + rl_policies[:0]:
+        for ps in active_sets:
             figure_files[ps] = draw_all(out / "figures" / ps, rows=rows, traces=traces, params=ps,
                                         paper_data=paper_data, mechanism=mech.get(ps), rl_policies=rl_policies)
     meta["figures"] = figure_files

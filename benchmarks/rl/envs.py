@@ -149,7 +149,7 @@ class ControlCore:
                 raise ValueError(f"residual_base must be one of {controllers.available()} or None, got {residual_base!r}")
             self.base = controllers.make_controller(residual_base, None, params=base_params,
                                                     active_joints=n, control_dt=self.dt)
-        self.n_features = (12 if self.base is not None else 11) * n
+        self.n_features = (11 if self.base is not None else 10) * n
         self._decay = 1.0 - self.dt / self.integral_time
         self.batch = 0
 
@@ -236,7 +236,7 @@ class RLControlWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         >>> env = RLControlWrapper(gym.make("Puma560-v0", duration=0.1), residual_base="pid")
         >>> obs, info = env.reset(seed=0)
         >>> obs.shape, env.action_space.shape
-        ((36,), (3,))
+        ((33,), (3,))
         >>> obs, r, term, trunc, info = env.step(env.action_space.sample() * 0)
         >>> round(info["t"], 3)
         0.01

@@ -1,0 +1,39 @@
+# rl-baselines3-zoo layout: top-level key = env id.  Read by `puma560 train --algo sac`.
+# Design notes: benchmarks/rl/envs.py (control period, features, reward) and benchmarks/rl/train.py.
+# Puma560-v0 and Puma560Fault-v0 train on the same fault-randomised episodes (the env's own
+# faults are replaced by scenario draws); the id names the plant and the evaluation.
+Puma560Fault-v0: &puma
+  n_timesteps: !!float 1.2e5
+  policy: MlpPolicy
+  learning_rate: !!float 3e-4
+  buffer_size: 300000
+  batch_size: 256
+  learning_starts: 2000
+  gamma: 0.98
+  tau: 0.01
+  train_freq: 1
+  gradient_steps: 1
+  ent_coef: auto
+  policy_kwargs: {net_arch: [256, 256]}
+  normalize: false
+  eval_freq: 20000
+  checkpoint_freq: 20000
+  env_kwargs: {duration: 20.0}
+  env_wrapper:
+    - envs.RandomScenarioWrapper:
+        distribution:
+          fault_type_probs: {gain: 0.4, bias: 0.2, stuck: 0.1, intermittent: 0.15, paper_phi1: 0.15}
+    - benchmarks.rl.envs.RLControlWrapper:
+        hold_steps: 10              # RL control period 10 ms over the 1 ms plant
+        action_scale: [100.0, 300.0, 100.0]   # pure: torque range, N*m
+        error_scale: 0.05           # rad
+        error_clip: 10.0
+        action_penalty: 0.0
+  residual_overrides:
+    env_wrapper:
+      - benchmarks.rl.envs.RLControlWrapper:
+          action_scale: [50.0, 300.0, 50.0]   # residual bound, N*m
+          error_scale: 0.01
+          action_penalty: 0.01
+    zero_init_actor: true
+Puma560-v0: *puma

@@ -1,0 +1,418 @@
+"""``report.md`` of ``puma560 paper``, generated from ``metrics.json`` alone.
+
+Nothing in the report is written by hand: every number is read from the files of the
+output folder (``metrics.json``, ``run.json``, ``mechanism.json``, ``paper_data.json``),
+and every sentence about a claim is chosen by a test on those numbers
+(:func:`evaluate_claims`).  Re-running :func:`write_report` on an edited ``metrics.json``
+regenerates the tables and the verdicts.
+
+The paper's claims and the criteria used here
+---------------------------------------------
+``ordering_<scenario>``
+    Mean RMSE over the three joints strictly decreasing CTC > PID > NFTSMC > AFISMC-DO
+    (Tables II-III).  A diverged run ranks worst.
+``afismc_within_2x``
+    AFISMC-DO's RMSE on every joint in both scenarios within a factor 2 of the paper's,
+    ``0.5 <= ours / paper <= 2``, and no divergence.
+``afismc_no_big_difference``
+    "No big difference between normal and fault operation" for AFISMC-DO: on every joint
+    ``|RMSE_fault - RMSE_normal| <= max(0.5 RMSE_normal, 0.5 mrad)`` and no divergence (the
+    paper's own numbers differ by at most 0.0001 rad, 5 %).
+``ctc_degrades``
+    "CTC degrading strongly under faults": CTC's mean RMSE under the faults at least 2x its
+    normal one, or divergence (the paper's ratio is 3.7).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["evaluate_claims", "render_report", "write_report", "fmt", "DISPLAY"]
+
+#: policy -> display name in the tables
+DISPLAY = {"ctc": "CTC", "pid": "PID", "nftsmc": "NFTSMC", "afismc_do": "AFISMC-DO", "ismc": "ISMC",
+           "fismc": "FISMC", "fismc_do": "FISMC-DO", "pid_joint": "PID (independent joint)"}
+ORDER = ["ctc", "pid", "nftsmc", "afismc_do"]
+ABLATION = ["ismc", "fismc", "fismc_do", "afismc_do"]
+WITHIN_FACTOR = 2.0
+NO_BIG_DIFF_REL = 0.5
+NO_BIG_DIFF_ABS_RAD = 5e-4
+CTC_DEGRADE_FACTOR = 2.0
+
+
+def fmt(x: Any, digits: int = 4) -> str:
+    """A number with ``digits`` significant digits; ``—`` for None."""
+    if x is None:
+        return "—"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    x = float(x)
+    if not np.isfinite(x):
+        return "∞"
+    return f"{x:.{digits}g}"
+
+
+def _row(rows: list[dict], scenario: str, policy: str, params: str) -> dict | None:
+    for r in rows:
+        if r["scenario"] == scenario and r["policy"] == policy and r["params"] == params:
+            return r
+    return None
+
+
+def _score(r: dict | None) -> float:
+    if r is None:
+        return float("nan")
+    return float("inf") if r["diverged"] else float(r["rmse_mean"])
+
+
+def _name(p: str) -> str:
+    return DISPLAY.get(p, p)
+
+
+def evaluate_claims(rows: list[dict], paper_data: dict, *, params: str) -> list[dict[str, Any]]:
+    """The paper's claims, tested on the rows of one parameter set.
+
+    Returns
+    -------
+    list of dict
+        ``{"id", "claim", "criterion", "holds" (True/False/None when rows are missing),
+        "evidence" (a sentence built from the numbers), "figure" (relative path or None),
+        "mechanism" (list of sentences built from the numbers, where the claim fails)}``.
+    """
+    out = []
+    table = {"normal": paper_data["table_ii_normal_rmse"], "fault": paper_data["table_iii_fault_rmse"]}
+    # -- ordering
+    for scen in ("normal", "fault"):
+        rs = {p: _row(rows, scen, p, params) for p in ORDER}
+        claim = {"id": f"ordering_{scen}", "figure": f"figures/{params}/fig_rmse_bars.png",
+                 "claim": f"mean-RMSE ordering CTC > PID > NFTSMC > AFISMC-DO ({scen} operation, Table {'II' if scen == 'normal' else 'III'})",
+                 "criterion": "mean RMSE over joints strictly decreasing in that order; a diverged run ranks worst",
+                 "mechanism": []}
+        if any(v is None for v in rs.values()):
+            claim.update(holds=None, evidence="not run (a controller of the ordering is missing)")
+            out.append(claim)
+            continue
+        scores = [_score(rs[p]) for p in ORDER]
+        pairs = [(ORDER[i], ORDER[i + 1]) for i in range(3)]
+        broken = [(a, b) for (a, b), (sa, sb) in zip(pairs, zip(scores, scores[1:])) if not sa > sb]
+        ranking = sorted(ORDER, key=lambda p: -_score(rs[p]))
+        claim["holds"] = not broken
+        claim["evidence"] = "measured mean RMSE: " + ", ".join(
+            f"{_name(p)} {'diverged' if rs[p]['diverged'] else fmt(rs[p]['rmse_mean'])}" for p in ORDER
+        ) + f" rad; measured order (worst first): {' > '.join(_name(p) for p in ranking)}"
+        for a, b in broken:
+            ra, rb = rs[a], rs[b]
+            pa, pb = np.mean(table[scen][a]), np.mean(table[scen][b])
+            worst_j = int(np.argmax(np.asarray(rb["rmse"]) / np.maximum(np.asarray(ra["rmse"]), 1e-300)))
+            claim["mechanism"].append(
+                f"{_name(a)} ({fmt(ra['rmse_mean'])} rad) is not worse than {_name(b)} ({'diverged' if rb['diverged'] else fmt(rb['rmse_mean'])} rad); "
+                f"the paper has {fmt(pa)} vs {fmt(pb)}. Ours/paper: {_name(a)} ×{fmt(ra['rmse_mean'] / pa, 3)}, "
+                f"{_name(b)} ×{fmt(rb['rmse_mean'] / pb, 3)}; the largest gap is on joint {worst_j + 1} "
+                f"({fmt(ra['rmse'][worst_j])} vs {fmt(rb['rmse'][worst_j])} rad)."
+            )
+            fa = _fault_windows(rb)
+            if scen == "fault" and fa:
+                claim["mechanism"].append(f"{_name(b)} RMSE per window: {fa}.")
+        out.append(claim)
+    # -- AFISMC-DO within 2x
+    claim = {"id": "afismc_within_2x", "figure": f"figures/{params}/fig2_do_estimate.png",
+             "claim": "AFISMC-DO's RMSE on every joint within 2× of the paper's (Tables II-III)",
+             "criterion": f"1/{WITHIN_FACTOR:g} <= ours/paper <= {WITHIN_FACTOR:g} on every joint in both scenarios, no divergence",
+             "mechanism": []}
+    rn, rf = _row(rows, "normal", "afismc_do", params), _row(rows, "fault", "afismc_do", params)
+    if rn is None or rf is None:
+        claim.update(holds=None, evidence="not run")
+    else:
+        parts, ok = [], True
+        for scen, r in (("normal", rn), ("fault", rf)):
+            ratio = np.asarray(r["rmse"]) / np.asarray(table[scen]["afismc_do"])
+            good = bool(np.all((ratio >= 1 / WITHIN_FACTOR) & (ratio <= WITHIN_FACTOR))) and not r["diverged"]
+            ok &= good
+            parts.append(f"{scen}: ours/paper = " + ", ".join(f"×{fmt(x, 3)}" for x in ratio)
+                         + (" (diverged)" if r["diverged"] else ""))
+            if not good:
+                if r["diverged"]:
+                    claim["mechanism"].append(f"{scen}: the run diverged at t = {fmt(r['diverged_at_s'])} s.")
+                elif np.all(ratio < 1 / WITHIN_FACTOR):
+                    de, dt = r.get("do_error_rms"), r.get("do_true_rms")
+                    msg = (f"{scen}: AFISMC-DO tracks {fmt(1 / np.max(ratio), 3)}–{fmt(1 / np.min(ratio), 3)}× better than "
+                           f"the paper reports.")
+                    if de is not None and dt is not None:
+                        msg += (" The DO's estimation error Δ̂ − Δ has RMS " + ", ".join(fmt(x, 3) for x in de)
+                                + " rad/s² against a true lumped disturbance of RMS " + ", ".join(fmt(x, 3) for x in dt)
+                                + " rad/s² (Fig. 2): with the exact nominal model and a 1 kHz loop the DO cancels the smooth "
+                                  "friction (68) and load (69), leaving only its lag.")
+                    claim["mechanism"].append(msg)
+                else:
+                    fw = _fault_windows(r)
+                    claim["mechanism"].append(f"{scen}: ours/paper per joint " + ", ".join(f"×{fmt(x, 3)}" for x in ratio)
+                                              + (f"; RMSE per window: {fw}" if fw else "") + ".")
+        claim["holds"] = ok
+        claim["evidence"] = "; ".join(parts)
+    out.append(claim)
+    # -- no big difference
+    claim = {"id": "afismc_no_big_difference", "figure": f"figures/{params}/fig5_errors_fault.png",
+             "claim": "no big difference between normal and fault operation for AFISMC-DO",
+             "criterion": (f"|RMSE_fault − RMSE_normal| <= max({NO_BIG_DIFF_REL:g} RMSE_normal, {NO_BIG_DIFF_ABS_RAD * 1e3:g} mrad) "
+                           "on every joint, no divergence"),
+             "mechanism": []}
+    if rn is None or rf is None:
+        claim.update(holds=None, evidence="not run")
+    else:
+        a, b = np.asarray(rn["rmse"]), np.asarray(rf["rmse"])
+        tol = np.maximum(NO_BIG_DIFF_REL * a, NO_BIG_DIFF_ABS_RAD)
+        ok = bool(np.all(np.abs(b - a) <= tol)) and not rf["diverged"] and not rn["diverged"]
+        claim["holds"] = ok
+        claim["evidence"] = ("RMSE normal " + ", ".join(fmt(x) for x in a) + " rad; fault " + ", ".join(fmt(x) for x in b)
+                             + " rad" + (f" (diverged at {fmt(rf['diverged_at_s'])} s)" if rf["diverged"] else ""))
+        if not ok:
+            fw = _fault_windows(rf)
+            if fw:
+                claim["mechanism"].append(f"Fault run, RMSE per window: {fw}.")
+    out.append(claim)
+    # -- CTC degrades
+    claim = {"id": "ctc_degrades", "figure": f"figures/{params}/fig5_errors_fault.png",
+             "claim": "CTC degrades strongly under the faults",
+             "criterion": f"CTC mean RMSE fault >= {CTC_DEGRADE_FACTOR:g}× normal, or divergence (paper: ×{fmt(np.mean(table['fault']['ctc']) / np.mean(table['normal']['ctc']), 3)})",
+             "mechanism": []}
+    cn, cf = _row(rows, "normal", "ctc", params), _row(rows, "fault", "ctc", params)
+    if cn is None or cf is None:
+        claim.update(holds=None, evidence="not run")
+    else:
+        ratio = _score(cf) / max(_score(cn), 1e-300)
+        claim["holds"] = bool(cf["diverged"] or ratio >= CTC_DEGRADE_FACTOR)
+        claim["evidence"] = f"CTC mean RMSE normal {fmt(cn['rmse_mean'])} rad, fault {'diverged' if cf['diverged'] else fmt(cf['rmse_mean'])} rad (×{fmt(ratio, 3)})"
+        if not claim["holds"]:
+            fw = _fault_windows(cf)
+            claim["mechanism"].append(f"CTC RMSE per window: {fw}." if fw else "no fault windows recorded")
+    out.append(claim)
+    return out
+
+
+def _fault_windows(r: dict) -> str:
+    """'0–20 s: a, b, c; 20–30 s: ...' from a row's fault windows."""
+    parts = []
+    for i, f in enumerate(r.get("faults") or []):
+        if i == 0 and f.get("rmse_before") is not None:
+            parts.append(f"before {fmt(f['onset_s'])} s: " + ", ".join(fmt(x, 3) for x in f["rmse_before"]))
+        if f.get("rmse_after") is not None:
+            parts.append(f"{fmt(f['onset_s'])}–{fmt(f['window_end_s'])} s: " + ", ".join(fmt(x, 3) for x in f["rmse_after"]))
+    return "; ".join(parts) + (" rad" if parts else "")
+
+
+def _table_rmse(rows, scenario, params, paper_table, extra_policies) -> list[str]:
+    head = "| Controller | " + " | ".join(f"E{j} ours | E{j} paper | ratio" for j in (1, 2, 3)) + " | mean ours | mean paper |"
+    lines = [head, "|" + "---|" * (2 + 9 + 1)]
+    for p in ORDER + [x for x in extra_policies if x not in ORDER]:
+        r = _row(rows, scenario, p, params)
+        if r is None:
+            continue
+        paper = paper_table.get(p)
+        cells = []
+        for j in range(3):
+            ours = r["rmse"][j] if j < len(r["rmse"]) else None
+            pj = paper[j] if paper else None
+            cells += [fmt(ours), fmt(pj) if pj is not None else "—", fmt(ours / pj, 3) if (pj and ours is not None) else "—"]
+        name = _name(p) + (" ⚠ diverged at " + fmt(r["diverged_at_s"]) + " s" if r["diverged"] else "")
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {fmt(r['rmse_mean'])} | {fmt(np.mean(paper)) if paper else '—'} |")
+    return lines
+
+
+def _table_details(rows, scenario, params, policies) -> list[str]:
+    lines = ["| Controller | max abs error (rad) | RMS torque (N·m) | chattering (N·m/s) | RMSE 20–30 s (rad) | RMSE 30 s–end (rad) | recovery after 20 s / 30 s (s) | diverged | wall (s) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for p in policies:
+        r = _row(rows, scenario, p, params)
+        if r is None:
+            continue
+        f = r.get("faults") or []
+        w1 = ", ".join(fmt(x, 3) for x in f[0]["rmse_after"]) if len(f) > 0 and f[0]["rmse_after"] else "—"
+        w2 = ", ".join(fmt(x, 3) for x in f[1]["rmse_after"]) if len(f) > 1 and f[1]["rmse_after"] else "—"
+        rec = " / ".join("(" + ", ".join(fmt(x, 3) if x is not None else "not" for x in ev["recovery_s"]) + ")" for ev in f) or "—"
+        lines.append(f"| {_name(p)} | " + ", ".join(fmt(x, 3) for x in r["max_abs_error"]) + " | "
+                     + ", ".join(fmt(x, 3) for x in r["rms_torque"]) + " | " + ", ".join(fmt(x, 3) for x in r["chattering"])
+                     + f" | {w1} | {w2} | {rec} | {fmt(r['diverged'])}" + (f" at {fmt(r['diverged_at_s'])} s" if r["diverged"] else "")
+                     + f" | {fmt(r['wall_s'], 3)} |")
+    return lines
+
+
+def render_report(rows: list[dict], meta: dict, mechanism: dict, paper_data: dict) -> str:
+    """The Markdown report (see the module docstring)."""
+    L: list[str] = []
+    L.append("# PUMA 560 AFISMC-DO benchmark: reproduction of Tables II–III and Figs. 2–8")
+    L.append("")
+    L.append(f"Generated by `{meta.get('command', 'puma560 paper')}` from `metrics.json` (one row per scenario × policy × "
+             "parameter set). Every number and verdict below is computed from those rows; nothing is written by hand.")
+    L.append("")
+    L.append(f"* seed {meta.get('seed')}, episode {fmt(meta.get('duration_s'))} s, control period {fmt(meta.get('control_dt_s'))} s, "
+             f"physics step {fmt(meta.get('physics_dt_s'))} s, fault onsets {meta.get('fault_onsets_s')} s")
+    L.append(f"* scenarios: " + "; ".join(f"`{k}` = `{v}` ({paper_data['scenarios'][k]['equations']})" for k, v in meta.get("scenarios", {}).items()))
+    L.append(f"* wall time: {fmt(meta.get('wall_s_total'), 3)} s total, {fmt(meta.get('wall_s_runs'), 3)} s of episodes summed over "
+             f"{meta.get('workers')} worker process(es)")
+    for note in meta.get("notes", []):
+        L.append(f"* **note:** {note}")
+    L.append("")
+    params_sets = meta.get("params_sets_run") or sorted({r["params"] for r in rows if r["policy"] in DISPLAY})
+    rl = sorted({r["policy"] for r in rows if r["policy"] not in DISPLAY})
+    extra = [p for p in ("ismc", "fismc", "fismc_do", "pid_joint") if any(r["policy"] == p for r in rows)]
+    claims_by_set = {ps: evaluate_claims(rows, paper_data, params=ps) for ps in params_sets}
+
+    L.append("## Verdicts on the paper's claims")
+    L.append("")
+    L.append("| claim | criterion | " + " | ".join(f"params = `{ps}`" for ps in params_sets) + " |")
+    L.append("|---|---|" + "---|" * len(params_sets))
+    if params_sets:
+        for i, c in enumerate(claims_by_set[params_sets[0]]):
+            cells = []
+            for ps in params_sets:
+                h = claims_by_set[ps][i]["holds"]
+                cells.append("holds" if h else ("**fails**" if h is False else "not run"))
+            L.append(f"| {c['claim']} | {c['criterion']} | " + " | ".join(cells) + " |")
+    L.append("")
+    for ps in params_sets:
+        L.append(f"### Summary, params = `{ps}`")
+        L.append("")
+        held = [c for c in claims_by_set[ps] if c["holds"]]
+        failed = [c for c in claims_by_set[ps] if c["holds"] is False]
+        para = (f"With the `{ps}` parameters, {len(held)} of {len(claims_by_set[ps])} claims hold"
+                + (": " + "; ".join(c["claim"] for c in held) if held else "") + ". ")
+        if failed:
+            para += f"{len(failed)} fail" + ": " + "; ".join(c["claim"] for c in failed) + "."
+        L.append(para)
+        L.append("")
+        for c in claims_by_set[ps]:
+            L.append(f"* **{c['claim']}** — {'holds' if c['holds'] else ('fails' if c['holds'] is False else 'not run')}. "
+                     f"{c['evidence']}.")
+            for m in c.get("mechanism", []):
+                L.append(f"  * mechanism: {m}")
+            if c["holds"] is False and c.get("figure"):
+                L.append(f"  * figure: [{c['figure']}]({c['figure']})")
+        mech = mechanism.get(ps)
+        if mech:
+            L.append("")
+            L.append(f"**Gain-fault mechanism (evidence run, `mechanism.json`).** {_name(mech['policy'])} with only a loss of "
+                     f"effectiveness on actuator {mech['joint']} from {fmt(mech['onset_s'])} s (no other fault), remaining "
+                     "effectiveness g. With τ_c = g u the lumped disturbance contains (g − 1)Λu, and u contains −Λ⁻¹Δ̂ (59), "
+                     "so the DO (34) obeys dΔ̂/dt ≈ −g K_o Δ̂ + …: its effective pole is g·λ(K_o). "
+                     f"Figure: [figures/{ps}/fig_mechanism_gain_fault.png](figures/{ps}/fig_mechanism_gain_fault.png).")
+            L.append("")
+            L.append("| g | DO pole g·λmin(K_o) (1/s) | DO time constant (s) | joint-2 RMSE after onset (rad) | max abs error (rad) | diverged |")
+            L.append("|---|---|---|---|---|---|")
+            for r in mech["rows"]:
+                after = r["rmse_after_onset"][1] if r["rmse_after_onset"] else None
+                L.append(f"| {fmt(r['effectiveness'])} | {fmt(r['do_pole_per_s'], 3)} | {fmt(r['do_time_constant_s'], 3)} | "
+                         f"{fmt(after)} | {', '.join(fmt(x, 3) for x in r['max_abs_error'])} | {fmt(r['diverged'])}"
+                         + (f" at {fmt(r['diverged_at_s'])} s" if r["diverged"] else "") + " |")
+            worst_ok = [r for r in mech["rows"] if not r["diverged"]]
+            if mech["rows"]:
+                rs = sorted(mech["rows"], key=lambda r: -r["effectiveness"])
+                e_first = rs[0]["rmse_after_onset"][1] if rs[0]["rmse_after_onset"] else None
+                e_last = rs[-1]["rmse_after_onset"][1] if rs[-1]["rmse_after_onset"] else None
+                if e_first and e_last:
+                    L.append("")
+                    L.append(f"From g = {fmt(rs[0]['effectiveness'])} to g = {fmt(rs[-1]['effectiveness'])} the DO pole falls "
+                             f"×{fmt(rs[0]['do_pole_per_s'] / rs[-1]['do_pole_per_s'], 3)} and the joint-2 RMSE after the onset rises "
+                             f"×{fmt(e_last / e_first, 3)}; {len(mech['rows']) - len(worst_ok)} of {len(mech['rows'])} runs diverged.")
+        L.append("")
+
+    for ps in params_sets:
+        for scen, key, title in (("normal", "table_ii_normal_rmse", "Table II — normal operation"),
+                                 ("fault", "table_iii_fault_rmse", "Table III — fault operation")):
+            L.append(f"## {title}, params = `{ps}` (RMSE, rad; ratio = ours / paper)")
+            L.append("")
+            L += _table_rmse(rows, scen, ps, paper_data[key], extra)
+            L.append("")
+    if rl:
+        for scen, key, title in (("normal", "table_ii_normal_rmse", "normal"), ("fault", "table_iii_fault_rmse", "fault")):
+            L.append(f"## RL policies, {title} operation (RMSE, rad)")
+            L.append("")
+            L.append("| policy | E1 | E2 | E3 | mean | diverged |")
+            L.append("|---|---|---|---|---|---|")
+            for p in rl:
+                r = _row(rows, scen, p, p)
+                if r is not None:
+                    L.append(f"| {p} | " + " | ".join(fmt(x) for x in r["rmse"]) + f" | {fmt(r['rmse_mean'])} | {fmt(r['diverged'])} |")
+            L.append("")
+
+    for ps in params_sets:
+        for scen in ("normal", "fault"):
+            L.append(f"## Details, {scen} operation, params = `{ps}` (per joint 1, 2, 3)")
+            L.append("")
+            L.append("Chattering = total variation of the commanded torque per second; recovery = time after the onset until "
+                     "|e| stays within max(2 × the RMSE of the 5 s before the onset, 1 mrad) until the next onset or the end "
+                     "(`not` = not recovered). In the normal scenario the windows are the same times, without faults.")
+            L.append("")
+            L += _table_details(rows, scen, ps, ORDER + extra + rl)
+            L.append("")
+        L.append(f"## Ablation ISMC → FISMC → FISMC-DO → AFISMC-DO, params = `{ps}` (Section IV)")
+        L.append("")
+        L.append("| controller | RMSE mean normal (rad) | RMSE mean fault (rad) | chattering mean normal (N·m/s) | chattering mean fault (N·m/s) | DO error RMS normal (rad/s²) |")
+        L.append("|---|---|---|---|---|---|")
+        for p in ABLATION:
+            rn, rf = _row(rows, "normal", p, ps), _row(rows, "fault", p, ps)
+            if rn is None or rf is None:
+                continue
+            de = ", ".join(fmt(x, 3) for x in rn["do_error_rms"]) if rn.get("do_error_rms") else "—"
+            L.append(f"| {_name(p)} | {fmt(rn['rmse_mean'])} | {fmt(rf['rmse_mean'])}{' (diverged)' if rf['diverged'] else ''} | "
+                     f"{fmt(np.mean(rn['chattering']))} | {fmt(np.mean(rf['chattering']))} | {de} |")
+        present = [p for p in ABLATION if _row(rows, "normal", p, ps)]
+        if len(present) == len(ABLATION):
+            ch = [np.mean(_row(rows, "normal", p, ps)["chattering"]) for p in ABLATION]
+            mono = all(a >= b for a, b in zip(ch, ch[1:]))
+            L.append("")
+            L.append(f"Section IV's claim that each step reduces chattering (normal operation): "
+                     f"{'holds' if mono else 'does not hold'} (" + " → ".join(fmt(x, 3) for x in ch) + " N·m/s). "
+                     f"Figure: [figures/{ps}/fig_ablation.png](figures/{ps}/fig_ablation.png).")
+        L.append("")
+
+    L.append("## Figures")
+    L.append("")
+    for ps, files in (meta.get("figures") or {}).items():
+        L.append(f"* params = `{ps}`: " + ", ".join(f"[{Path(f).name}]({f})" for f in files))
+    L.append("")
+    L.append("Fig. 2 compares the DO output Δ̂ (`disturbance_estimate`) with the true lumped disturbance of (33), "
+             "Δ = δ + Ξ − Ŵᵀψ(Z), where δ + Ξ = M⁻¹(q)(friction + load + fault torques received by the plant) (8), "
+             "M the nominal mass matrix at the state the controller used and Ŵᵀψ the FLS output of the same step.")
+    L.append("")
+    L.append("## Parameter values used")
+    L.append("")
+    for ps in params_sets:
+        L.append(f"### params = `{ps}`")
+        L.append("")
+        L.append("| controller | parameters |")
+        L.append("|---|---|")
+        seen = set()
+        for r in rows:
+            if r["params"] == ps and r["policy"] not in seen:
+                seen.add(r["policy"])
+                L.append(f"| {_name(r['policy'])} | `{json.dumps(r['parameters'], separators=(',', ':'))}` |")
+        L.append("")
+    L.append("Table I as printed (`benchmarks/paper_data.json`): `" + json.dumps(paper_data["table_i_parameters"], separators=(",", ":")) + "`")
+    L.append("")
+    for n in paper_data.get("table_notes", []) + paper_data.get("table_i_notes", []):
+        L.append(f"* {n}")
+    L.append("")
+    L.append("## Versions")
+    L.append("")
+    for k, v in (meta.get("versions") or {}).items():
+        L.append(f"* {k}: {v}")
+    L.append("")
+    return "\n".join(L)
+
+
+def write_report(out_dir: str | Path) -> Path:
+    """Read ``metrics.json``, ``run.json`` and ``mechanism.json`` of ``out_dir`` and write ``report.md``."""
+    from .io import atomic_write_text
+
+    out = Path(out_dir)
+    rows = json.loads((out / "metrics.json").read_text())
+    meta = json.loads((out / "run.json").read_text()) if (out / "run.json").exists() else {}
+    mech = json.loads((out / "mechanism.json").read_text()) if (out / "mechanism.json").exists() else {}
+    paper_data = json.loads(Path(__file__).with_name("paper_data.json").read_text())
+    path = out / "report.md"
+    atomic_write_text(path, render_report(rows, meta, mech, paper_data))
+    return path

@@ -1,0 +1,228 @@
+"""``puma560 tune``: one documented, equal-budget gain search for every controller.
+
+The paper chose its gains "based on trial and error" and names "obtaining the
+optimal parameters" as future work (Section VI).  This is that search, run the
+same way for every controller so that the ``tuned`` comparison stays fair:
+
+* **Search space.**  Each controller's main gains (:data:`SEARCH_SPACE`), each
+  log-uniform over ``[value / 10, value * 10]`` around its Table I value (or its
+  documented default where Table I is silent).  Every other parameter stays at
+  its ``paper`` value.
+* **Budget.**  The same number of candidates for every controller
+  (``--trials``, default 16): candidate 0 is the ``paper`` set itself, the
+  others are drawn by a seeded random search (one generator per controller,
+  seeded from ``--seed`` and the controller's name).
+* **Objective.**  The mean, over ``--scenarios`` training scenarios, of the
+  mean joint RMSE (rad); a diverged episode scores ``DIVERGED_PENALTY``.  The
+  training scenarios are draws of :class:`envs.ScenarioSampler` (its default
+  distribution: random gain, bias, stuck and intermittent faults, abrupt or
+  incipient, with random disturbances and payloads) on ``Puma560-v0``'s plant
+  (friction (68)), ``--duration`` s long, seeded from ``--seed + 1``.  The
+  search never sees the two evaluation scenarios (``Puma560-v0`` and
+  ``Puma560Fault-v0`` over 40 s).
+* **Result.**  The best candidate per controller goes to
+  ``controllers/tuned_params.json``, which ``make_controller(name, env,
+  params="tuned")`` loads; its ``_meta`` entry records the procedure, the
+  seeds, the budget, the versions and every candidate's score.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+import zlib
+from concurrent.futures import ProcessPoolExecutor
+from typing import Any
+
+import numpy as np
+
+HELP = "equal-budget random search of every controller's gains on randomised fault scenarios"
+
+__all__ = ["SEARCH_SPACE", "DIVERGED_PENALTY", "training_scenarios", "candidates", "tune", "add_arguments", "main"]
+
+#: controller -> the parameters searched (log-uniform over [x/10, 10x] around the paper value)
+SEARCH_SPACE: dict[str, tuple[str, ...]] = {
+    "pid": ("Kp", "Ki", "Kd"),
+    "pid_joint": ("Kp", "Ki", "Kd"),
+    "ctc": ("Kp", "Kd"),
+    "nftsmc": ("k1", "k2", "rho_hat0", "nu"),
+    "ismc": ("lam", "K1", "K2", "rho"),
+    "fismc": ("lam", "K1", "K2", "vartheta", "Gamma"),
+    "fismc_do": ("lam", "K1", "K2", "K_o", "eps_bar"),
+    "afismc_do": ("lam", "K1", "K2", "K_o", "mu1", "v0"),
+}
+
+#: search range factor: [value / RANGE_FACTOR, value * RANGE_FACTOR]
+RANGE_FACTOR = 10.0
+
+#: objective value of a diverged training episode, rad
+DIVERGED_PENALTY = 10.0
+
+
+def _paper_values(name: str) -> dict[str, float]:
+    import controllers
+
+    cls = controllers.controller_class(name)
+    out = {}
+    for key in SEARCH_SPACE[name]:
+        default = cls.PARAMETERS[key].default
+        out[key] = float(np.asarray(default, dtype=float).reshape(-1)[0])
+    return out
+
+
+def candidates(name: str, trials: int, seed: int) -> list[dict[str, float]]:
+    """The ``trials`` candidate parameter sets of ``name``: the paper set, then random ones."""
+    if name not in SEARCH_SPACE:
+        raise ValueError(f"no search space for controller {name!r}; tunable: {sorted(SEARCH_SPACE)}")
+    paper = _paper_values(name)
+    rng = np.random.default_rng([seed, zlib.crc32(name.encode())])
+    out = [dict(paper)]
+    log_f = math.log(RANGE_FACTOR)
+    for _ in range(trials - 1):
+        cand = {}
+        for key, value in paper.items():
+            if value == 0.0:
+                cand[key] = float(rng.uniform(0.0, 1.0))
+            else:
+                cand[key] = float(value * math.exp(rng.uniform(-log_f, log_f)))
+        if name in ("pid", "pid_joint"):
+            # keep the characteristic polynomial s^3 + Kd s^2 + Kp s + Ki Hurwitz-feasible
+            cand["Ki"] = min(cand["Ki"], 0.9 * cand["Kp"] * cand["Kd"])
+        out.append(cand)
+    return out
+
+
+def training_scenarios(n: int, seed: int, duration: float) -> list[dict[str, Any]]:
+    """``n`` scenarios from the default :class:`envs.ScenarioSampler`, seeded from ``seed``."""
+    import envs
+
+    sampler = envs.ScenarioSampler()
+    return [sampler.sample(np.random.default_rng([seed, i]), duration=duration, active_joints=3) for i in range(n)]
+
+
+def _score(task: tuple[str, dict[str, float], dict[str, Any], float, int]) -> float:
+    """Objective of one (controller, candidate, scenario): mean joint RMSE or the penalty."""
+    name, params, scenario, duration, seed = task
+    import gymnasium as gym
+
+    import controllers
+    import envs  # noqa: F401
+    from benchmarks.evaluate import evaluate
+    from benchmarks.metrics import episode_metrics
+
+    env = gym.make("Puma560-v0", duration=duration, faults=scenario["faults"],
+                   disturbances=scenario["disturbances"])
+    try:
+        policy = controllers.make_controller(name, env, params=params)
+        result = evaluate(policy, env, seed=seed, record=False)
+    finally:
+        env.close()
+    metrics = episode_metrics(result)
+    if metrics["diverged"] or not math.isfinite(metrics["rmse_mean"]):
+        return DIVERGED_PENALTY
+    return min(float(metrics["rmse_mean"]), DIVERGED_PENALTY)
+
+
+def tune(names: list[str], *, trials: int = 16, n_scenarios: int = 3, duration: float = 15.0, seed: int = 0,
+         workers: int = 2, progress: bool = True) -> dict[str, Any]:
+    """Run the search; returns ``{name: best params, "_meta": {...}}``."""
+    import controllers
+    from benchmarks.io import versions
+
+    for name in names:
+        controllers.controller_class(name)  # ValueError listing the names
+        if name not in SEARCH_SPACE:
+            raise ValueError(f"no search space for controller {name!r}; tunable: {sorted(SEARCH_SPACE)}")
+    if trials < 1 or n_scenarios < 1:
+        raise ValueError("trials and scenarios must be at least 1")
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+    scenarios = training_scenarios(n_scenarios, seed + 1, duration)
+    tasks, index = [], []
+    cands = {name: candidates(name, trials, seed) for name in names}
+    for name in names:
+        for c, params in enumerate(cands[name]):
+            for s, scen in enumerate(scenarios):
+                tasks.append((name, params, scen, duration, seed))
+                index.append((name, c, s))
+    t0 = time.perf_counter()
+    if workers > 1:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            it = pool.map(_score, tasks, chunksize=1)
+            scores = list(_progress(it, len(tasks), progress))
+    else:
+        scores = list(_progress(map(_score, tasks), len(tasks), progress))
+    wall = time.perf_counter() - t0
+    table = {name: np.zeros((trials, n_scenarios)) for name in names}
+    for (name, c, s), value in zip(index, scores):
+        table[name][c, s] = value
+    out: dict[str, Any] = {}
+    log = {}
+    for name in names:
+        objective = table[name].mean(axis=1)
+        best = int(np.argmin(objective))
+        out[name] = cands[name][best]
+        log[name] = {
+            "best_candidate": best,
+            "best_objective_rad": float(objective[best]),
+            "paper_objective_rad": float(objective[0]),
+            "candidates": [{"params": cands[name][c], "objective_rad": float(objective[c]),
+                            "per_scenario_rad": table[name][c].tolist()} for c in range(trials)],
+        }
+    out["_meta"] = {
+        "procedure": "seeded random search, log-uniform over [x/10, 10x] around the paper values of SEARCH_SPACE; "
+                     "candidate 0 = paper; objective = mean over training scenarios of the mean joint RMSE, "
+                     f"diverged = {DIVERGED_PENALTY} rad (benchmarks/tune.py)",
+        "search_space": {name: list(SEARCH_SPACE[name]) for name in names},
+        "range_factor": RANGE_FACTOR,
+        "trials_per_controller": trials,
+        "training_scenarios": scenarios,
+        "scenario_seed": seed + 1,
+        "search_seed": seed,
+        "episode_duration_s": duration,
+        "env": "Puma560-v0 plant (friction (68)) with the sampled faults and disturbances",
+        "wall_s": wall,
+        "versions": versions(),
+        "log": log,
+    }
+    return out
+
+
+def _progress(iterable, total: int, enabled: bool):
+    if not enabled:
+        yield from iterable
+        return
+    from tqdm import tqdm
+
+    yield from tqdm(iterable, total=total, desc="tune", unit="episode")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--controllers", default=",".join(SEARCH_SPACE),
+                        help=f"comma-separated names (default: all: {','.join(SEARCH_SPACE)})")
+    parser.add_argument("--trials", type=int, default=16, help="candidates per controller, the same for all (default 16)")
+    parser.add_argument("--scenarios", type=int, default=3, help="training scenarios per candidate (default 3)")
+    parser.add_argument("--duration", type=float, default=15.0, help="training episode length, s (default 15)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    parser.add_argument("--out", default=None, help="parameter file (default controllers/tuned_params.json)")
+
+
+def main(args: argparse.Namespace) -> int:
+    import controllers
+    from benchmarks.io import atomic_write_json
+
+    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    result = tune(names, trials=args.trials, n_scenarios=args.scenarios, duration=args.duration, seed=args.seed,
+                  workers=args.workers)
+    out = args.out or controllers.TUNED_PARAMS_PATH
+    atomic_write_json(out, result)
+    for name in names:
+        log = result["_meta"]["log"][name]
+        print(f"{name:<10} paper {log['paper_objective_rad']:.5f} rad -> tuned {log['best_objective_rad']:.5f} rad "
+              f"(candidate {log['best_candidate']}): {result[name]}")
+    print(f"wrote {out} in {result['_meta']['wall_s']:.0f} s")
+    return 0
