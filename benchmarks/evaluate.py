@@ -218,8 +218,9 @@ def evaluate(
     record : bool
         True: record every array and the policy's signals.  False: only what the metrics
         need (``t, q, qd, q_d, qd_d, tau, fault_profile, fault_active``).
-    progress : bool
-        Show a tqdm bar (updated every 500 steps).
+    progress : bool or dict
+        Show a tqdm bar (updated every 500 steps); a dict gives extra tqdm arguments
+        (e.g. ``{"position": 1}`` for one bar per worker process).
     policy_name : str, optional
         Name stored in the result (default: the policy's ``name`` attribute or class name).
     env_kwargs : dict, optional
@@ -299,7 +300,10 @@ def _run(policy, env, *, seed, duration, record, progress, policy_name, env_id, 
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=T, desc=f"{policy_name} | {env_id}", unit="step", unit_scale=True, leave=False, mininterval=0.5)
+        opts = {"desc": f"{policy_name} | {env_id}", "unit": "step", "unit_scale": True, "leave": False, "mininterval": 0.5}
+        if isinstance(progress, dict):
+            opts.update(progress)
+        bar = tqdm(total=T, **opts)
 
     state = None
     episode_start = np.ones(1, dtype=bool)

@@ -105,8 +105,10 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     try:
         params = job["params"]
         policy = load_policy(job["policy"], env, params=params if is_controller(job["policy"]) else "paper")
-        result = evaluate(policy, env, seed=job["seed"], record=True, progress=job.get("progress", False),
-                          policy_name=job["policy"])
+        progress = job.get("progress", False)
+        if isinstance(progress, dict):
+            progress = {**progress, "desc": f"{job['policy']}|{params}|{job['scenario']}"}
+        result = evaluate(policy, env, seed=job["seed"], record=True, progress=progress, policy_name=job["policy"])
     finally:
         env.close()
     m = episode_metrics(result, fault_onsets=job.get("fault_onsets"))
@@ -156,7 +158,8 @@ def _run_jobs(jobs: list[dict[str, Any]], *, workers: int, progress: bool) -> li
     ctx = mp.get_context("spawn")  # MuJoCo/GL state must not be forked
     results: list[dict[str, Any] | None] = [None] * len(jobs)
     with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(run_job, {**job, "progress": False}): i for i, job in enumerate(jobs)}
+        futures = {pool.submit(run_job, {**job, "progress": {"position": 1 + i % workers} if progress else False}): i
+                   for i, job in enumerate(jobs)}
         bar = tqdm(total=len(jobs), desc="paper runs", unit="run", disable=not progress)
         try:
             for fut in cf.as_completed(futures):

@@ -90,8 +90,7 @@ def load_policy(name_or_path: str | Path, env: Any, *, params: str | dict | None
     ------
     ValueError
         Unknown name (the message lists :func:`available_policies`), a ``.zip`` path that
-        does not exist, or RL support (``benchmarks.rl``) missing for a ``.zip``.
-    FileNotFoundError
+        does not exist, RL support (``benchmarks.rl``) missing for a ``.zip``, or
         ``params="tuned"`` before ``controllers/tuned_params.json`` exists.
     """
     import controllers
@@ -101,7 +100,10 @@ def load_policy(name_or_path: str | Path, env: Any, *, params: str | dict | None
     if not isinstance(name_or_path, str) or not name_or_path:
         raise ValueError(f"policy must be a name or a .zip path, found {name_or_path!r}. Available: {available_policies(policy_dir)}")
     if name_or_path in controllers.available():
-        return controllers.make_controller(name_or_path, env, params=params)
+        try:
+            return controllers.make_controller(name_or_path, env, params=params)
+        except FileNotFoundError as exc:  # params="tuned" before `puma560 tune` has run
+            raise ValueError(str(exc)) from None
     folder = Path(policy_dir) if policy_dir is not None else POLICY_DIR
     if name_or_path.endswith(".zip") or "/" in name_or_path or "\\" in name_or_path:
         path = Path(name_or_path)

@@ -449,8 +449,15 @@ def _run_local(tasks: list[dict], workers: int, on_row) -> None:
                 task = next(it, None)
                 if task is not None:
                     pending.add(pool.submit(run_task, task))
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    except BaseException:
+        # Interrupted (Ctrl-C) or a task failed: stop now; the rows already written stay,
+        # only the tasks in flight are lost.
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            with contextlib.suppress(Exception):
+                proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _run_ray(tasks: list[dict], workers: int, address: str | None, on_row) -> None:
@@ -561,7 +568,16 @@ def run_sweep(
     -------
     dict
         ``n_done`` (rows now in results.csv), ``n_new`` (tasks run now), ``n_skipped``,
-        ``throughput`` (see :func:`_throughput`), ``out``.
+        ``throughput`` (see :func:`_throughput`), ``out``, ``report`` (the summary's path).
+
+    Notes
+    -----
+    The local pool starts its workers with ``forkserver`` (or ``spawn``), which re-imports
+    the main module: call ``run_sweep`` from a script under ``if __name__ == "__main__":``.
+
+    Besides ``results.csv`` the folder holds ``sweep.json`` (env, seed, duration, the full
+    distribution and the package versions; a rerun with other values is refused) and
+    ``runs.json`` (every invocation's measured throughput, read by the report).
     """
     from benchmarks.io import append_csv_row, atomic_write_json, versions
 
@@ -742,9 +758,16 @@ def main(args: argparse.Namespace) -> int:
     single = args.single_process_tasks
     if single is None:
         single = len([p for p in args.policies.split(",") if p.strip()]) if workers > 1 else 0
-    summary = run_sweep(args.policies, args.n, out=args.out, scenarios=args.scenarios, duration=args.duration,
-                        seed=args.seed, backend=args.backend, workers=workers, ray_address=args.ray_address,
-                        single_process_tasks=single, progress=not args.no_progress)
+    try:
+        summary = run_sweep(args.policies, args.n, out=args.out, scenarios=args.scenarios, duration=args.duration,
+                            seed=args.seed, backend=args.backend, workers=workers, ray_address=args.ray_address,
+                            single_process_tasks=single, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        import sys
+
+        print(f"puma560 sweep: interrupted; the finished runs are in {args.out}/results.csv, "
+              "rerun the same command to resume", file=sys.stderr)
+        return 130
     tp = summary["throughput"]
     print(f"{summary['n_new']} runs done now, {summary['n_skipped']} skipped (already in {args.out}/results.csv)")
     if tp["steps_per_s"]:

@@ -65,6 +65,8 @@ __all__ = [
     "QUALITIES",
     "EpisodeTrace",
     "TileRenderer",
+    "VIDEO_CAMERA",
+    "frame_steps",
     "add_arguments",
     "grid_shape",
     "main",
@@ -103,6 +105,11 @@ _GREY = (150, 150, 150)
 _RED = (235, 60, 50)
 _YELLOW = (250, 210, 60)
 _GHOST_RGBA = (0.15, 0.85, 0.35, 0.3)
+_GHOST_INFLATE = 1.04  # the ghost's geoms are 4 % larger: no z-fighting where it overlaps the arm
+
+#: The default camera, ``"video"``: a free camera framing the whole workspace of the
+#: paper's reference between the overlay panels (the model's ``front`` camera is wider).
+VIDEO_CAMERA = {"lookat": (0.0, 0.0, 0.75), "distance": 3.0, "azimuth": 135.0, "elevation": -14.0}
 
 
 # ----------------------------------------------------------------------------- GL backend
@@ -335,6 +342,45 @@ def simulate_episode(policy: Any, env: Any, *, n_frames: int, fps: float, seed: 
                         sim_seconds=time.perf_counter() - t0)
 
 
+def _simulate_named(env_id: str, env_kwargs: dict, duration: float, label: str, spec: Any, n_frames: int,
+                    fps: int, seed: int, progress: bool = False) -> EpisodeTrace:
+    """Build the env and the policy and simulate one episode (also run in worker processes)."""
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import envs  # noqa: F401 - registers the ids
+
+    env = gym.make(env_id, duration=float(duration), disable_env_checker=True, **env_kwargs)
+    try:
+        policy = _build_policy(spec, env)
+        total = int(frame_steps(n_frames, fps, env.unwrapped.control_dt)[-1])
+        with tqdm(total=total, desc=f"simulate {label}", unit="step", unit_scale=True, leave=False,
+                  disable=not progress, mininterval=0.5) as bar:
+            return simulate_episode(policy, env, n_frames=n_frames, fps=fps, seed=seed, label=label, bar=bar)
+    finally:
+        env.close()
+
+
+def _simulate_all(items: list[tuple[str, Any]], *, env_id: str, env_kwargs: dict, duration: float, n_frames: int,
+                  fps: int, seed: int, progress: bool, workers: int) -> list[EpisodeTrace]:
+    """Every policy's episode, in ``workers`` processes when the policies are names."""
+    jobs = [(env_id, env_kwargs, duration, label, spec, n_frames, fps, seed) for label, spec in items]
+    if workers <= 1 or len(items) == 1 or not all(isinstance(spec, str) for _, spec in items):
+        return [_simulate_named(*job, progress=progress) for job in jobs]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    # spawn: no fork of a process that may already hold a GL context or threads
+    with ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = [pool.submit(_simulate_named, *job) for job in jobs]
+        traces = []
+        for fut in tqdm(futures, desc="simulate", unit="episode", leave=False, disable=not progress):
+            traces.append(fut.result())
+    return traces
+
+
 # ----------------------------------------------------------------------------- rendering
 
 
@@ -348,15 +394,15 @@ class TileRenderer:
         and its multisampling set by ``quality``).
     width, height : int
         Tile size, pixels.
-    camera : str or None
-        Camera name (None: the free camera).
+    camera : str
+        ``"video"`` (:data:`VIDEO_CAMERA`) or a camera of the model (``front``, ``side``).
     quality : {"fast", "high"}
         See :data:`QUALITIES`.
     ghost : bool
         Also draw a translucent arm at the reference.
     """
 
-    def __init__(self, model: Any, width: int, height: int, *, camera: str | None = "front",
+    def __init__(self, model: Any, width: int, height: int, *, camera: str = "video",
                  quality: str = "fast", ghost: bool = False):
         import mujoco
 
@@ -370,12 +416,22 @@ class TileRenderer:
         m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), width) if quality == "high" else width
         m.vis.global_.offheight = max(int(m.vis.global_.offheight), height) if quality == "high" else height
         m.vis.quality.offsamples = preset["offsamples"]
-        if camera is not None and mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
-            raise ValueError(f"camera must be a camera of the model or None, found {camera!r}")
+        if camera == "video":
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+            cam.lookat[:] = VIDEO_CAMERA["lookat"]
+            cam.distance = VIDEO_CAMERA["distance"]
+            cam.azimuth = VIDEO_CAMERA["azimuth"]
+            cam.elevation = VIDEO_CAMERA["elevation"]
+            self.camera: Any = cam
+        elif isinstance(camera, str) and mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera) >= 0:
+            self.camera = camera
+        else:
+            names = ["video"] + [m.camera(i).name for i in range(m.ncam)]
+            raise ValueError(f"camera must be one of {names}, found {camera!r}")
         self.model = m
         self.data = mujoco.MjData(m)
         self.ghost_data = mujoco.MjData(m) if ghost else None
-        self.camera = camera if camera is not None else -1
         self.renderer = make_renderer(m, height, width)
         flags = self.renderer.scene.flags
         flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(preset["shadow"])
@@ -405,6 +461,7 @@ class TileRenderer:
             for k in range(first, scn.ngeom):
                 geom = scn.geoms[k]
                 geom.rgba[:] = _GHOST_RGBA
+                geom.size[:] = geom.size * _GHOST_INFLATE
                 geom.matid = -1
                 geom.segid = -1
         return self.renderer.render(out=self._out)
@@ -442,6 +499,29 @@ class _Overlay:
         self.line = max(10, height // 34) + 3
         self.chart_h = max(24, height // 7)
         self.chart_top = height - self.chart_h - 6
+        self._masks: dict[tuple, Any] = {}
+
+    def static_text(self, img: Any, xy: tuple[float, float], text: str, font: Any, fill: tuple) -> tuple:
+        """Paste ``text`` (rasterised once, then cached) at ``xy``; returns its bbox.
+
+        Pillow rasterises every ``draw.text`` call anew (~0.5 ms); the labels that
+        do not change from frame to frame are pasted from a cached mask instead.
+        """
+        mask, (left, top, right, bottom) = self._mask(text, font)
+        x, y = int(round(xy[0])), int(round(xy[1]))
+        img.paste(fill, (x, y), mask)
+        return (x + left, y + top, x + right, y + bottom)
+
+    def _mask(self, text: str, font: Any) -> tuple:
+        from PIL import Image, ImageDraw
+
+        key = (text, id(font))
+        if key not in self._masks:
+            left, top, right, bottom = font.getbbox(text)
+            mask = Image.new("L", (max(1, right), max(1, bottom)), 0)
+            ImageDraw.Draw(mask).text((0, 0), text, font=font, fill=255)
+            self._masks[key] = (mask, (left, top, right, bottom))
+        return self._masks[key]
 
     def shade(self, tile: np.ndarray, n_faults: int) -> None:
         """Darken the panels behind the text (in place, numpy) for legibility."""
@@ -455,12 +535,13 @@ class _Overlay:
         frac = (np.clip(x, self.LOG_LO, self.LOG_HI) - self.LOG_LO) / (self.LOG_HI - self.LOG_LO)
         return self.chart_top + self.chart_h - frac * self.chart_h
 
-    def draw(self, draw: Any, x0: int, y0: int, trace: EpisodeTrace, i: int, chart_y: np.ndarray,
+    def draw(self, img: Any, draw: Any, x0: int, y0: int, trace: EpisodeTrace, i: int, chart_y: np.ndarray,
              chart_x: np.ndarray) -> None:
         t = trace.t[i]
         pad = 6
         bh = max(10, self.h // 22) + 4
-        draw.text((x0 + pad, y0 + 4), trace.label, font=self.big, fill=_WHITE)
+        label = self.static_text
+        label(img, (x0 + pad, y0 + 4), trace.label, self.big, _WHITE)
         draw.text((x0 + pad, y0 + 4 + bh), f"t = {t:6.2f} s", font=self.big, fill=_WHITE)
         e = trace.error[i] * 1e3
         per_joint = "  ".join(f"e{j + 1} {v:+8.3f}" for j, v in enumerate(e))
@@ -476,22 +557,22 @@ class _Overlay:
                 and trace.fault_profile[i, j] > 0.0
             text = _fault_text(spec)
             if active:
-                bbox = draw.textbbox((x0 + pad, y), "! " + text, font=self.small)
-                draw.rectangle((bbox[0] - 2, bbox[1] - 1, bbox[2] + 2, bbox[3] + 1), fill=_RED)
-                draw.text((x0 + pad, y), "! " + text, font=self.small, fill=_WHITE)
+                left, top, right, bottom = self._mask("! " + text, self.small)[1]
+                draw.rectangle((x0 + pad + left - 2, y + top - 1, x0 + pad + right + 2, y + bottom + 1), fill=_RED)
+                label(img, (x0 + pad, y), "! " + text, self.small, _WHITE)
             else:
-                draw.text((x0 + pad, y), "  " + text, font=self.small, fill=_GREY)
+                label(img, (x0 + pad, y), "  " + text, self.small, _GREY)
             y += self.line
         # strip chart of |e| (log scale), decades 1e-6..1 rad, fault onsets, cursor
         top, bottom = y0 + self.chart_top, y0 + self.chart_top + self.chart_h
         for dec in range(int(self.LOG_LO), int(self.LOG_HI) + 1, 2):
             yy = y0 + float(self._y_of(np.array([10.0 ** dec]))[0])
             draw.line((x0 + pad, yy, x0 + self.w - pad, yy), fill=(80, 80, 80))
-            draw.text((x0 + self.w - pad - 34, yy - self.line + 2), f"1e{dec}", font=self.small, fill=_GREY)
+            label(img, (x0 + self.w - pad - 34, yy - self.line + 2), f"1e{dec}", self.small, _GREY)
         for spec in trace.faults:
             xx = x0 + pad + (self.w - 2 * pad) * min(1.0, float(spec.get("onset", 0.0)) / self.duration)
             draw.line((xx, top, xx, bottom), fill=_RED)
-        draw.text((x0 + pad, top - 1), "|e| rad", font=self.small, fill=_GREY)
+        label(img, (x0 + pad, top - 1), "|e| rad", self.small, _GREY)
         if i >= 1:
             pts = np.stack([x0 + chart_x[: i + 1], y0 + chart_y[: i + 1]], axis=1).ravel().tolist()
             draw.line(pts, fill=_YELLOW, width=2)
@@ -518,8 +599,9 @@ def render_video(
     progress: bool = True,
     ghost: bool = False,
     quality: str = "fast",
-    camera: str | None = "front",
+    camera: str = "video",
     crf: int = 20,
+    workers: int | None = None,
 ) -> Path:
     """Render one episode per policy to an MP4, tiled side by side, with overlays.
 
@@ -550,10 +632,14 @@ def render_video(
         Draw a translucent green arm at the reference ``q_d(t)``.
     quality : {"fast", "high"}
         See :data:`QUALITIES`.
-    camera : str or None
-        A camera of the model (``"front"``, ``"side"``), None for the free camera.
+    camera : str
+        ``"video"`` (:data:`VIDEO_CAMERA`, framing the arm) or a camera of the model
+        (``"front"``, ``"side"``).
     crf : int
         x264 constant rate factor, 0-51 (lower is better; 20 is visually lossless-ish).
+    workers : int, optional
+        Processes simulating the episodes (default ``min(2, cpu count)``; 1: in this
+        process).  The trajectories do not depend on it.
 
     Returns
     -------
@@ -602,22 +688,25 @@ def render_video(
     if env_id not in gym.registry:
         raise ValueError(f"Unknown env id {env_id!r}. Registered Puma560 ids: {sorted(envs.ENV_IDS)}")
 
+    if workers is None:
+        workers = min(2, os.cpu_count() or 1)
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, found {workers!r}")
+
+    # -- check the env and every policy here (clear errors before any worker starts)
+    env = gym.make(env_id, duration=float(duration), disable_env_checker=True, **env_kwargs)
+    try:
+        for _, spec in items:
+            _build_policy(spec, env)
+        model = copy.deepcopy(env.unwrapped.model)
+    finally:
+        env.close()
+
     # -- simulate every episode, keeping the frames' states
-    traces: list[EpisodeTrace] = []
-    model = None
-    for label, spec in items:
-        env = gym.make(env_id, duration=float(duration), disable_env_checker=True, **env_kwargs)
-        try:
-            policy = _build_policy(spec, env)
-            total = int(frame_steps(n_frames, fps, env.unwrapped.control_dt)[-1])
-            with tqdm(total=total, desc=f"simulate {label}", unit="step", unit_scale=True, leave=False,
-                      disable=not progress, mininterval=0.5) as bar:
-                traces.append(simulate_episode(policy, env, n_frames=n_frames, fps=fps, seed=seed, label=label,
-                                               bar=bar))
-            if model is None:
-                model = env.unwrapped.model
-        finally:
-            env.close()
+    t_sim = time.perf_counter()
+    traces = _simulate_all(items, env_id=env_id, env_kwargs=env_kwargs, duration=float(duration), n_frames=n_frames,
+                           fps=int(fps), seed=int(seed), progress=progress, workers=int(workers))
+    t_sim = time.perf_counter() - t_sim
 
     # -- render, compose, encode
     rows, cols = grid_shape(len(traces))
@@ -648,7 +737,7 @@ def render_video(
                     draw = ImageDraw.Draw(img)
                     for k, tr in enumerate(traces):
                         r, c = divmod(k, cols)
-                        overlay.draw(draw, c * width, r * height, tr, i, chart_y[k], chart_x[k])
+                        overlay.draw(img, draw, c * width, r * height, tr, i, chart_y[k], chart_x[k])
                     composed = np.asarray(img)
                     c_ = time.perf_counter()
                     writer.append_data(composed)
@@ -664,11 +753,13 @@ def render_video(
     n_tiles = n_frames * len(traces)
     timings = {
         "simulate_s": {tr.label: round(tr.sim_seconds, 3) for tr in traces},
+        "simulate_wall_s": round(t_sim, 3),
+        "workers": int(workers),
         "render_s": round(t_render, 3),
         "overlay_s": round(t_compose, 3),
         "encode_s": round(t_encode, 3),
         "video_wall_s": round(wall, 3),
-        "total_s": round(wall + sum(tr.sim_seconds for tr in traces), 3),
+        "total_s": round(wall + t_sim, 3),
         "frames": n_frames,
         "tiles": n_tiles,
         "tiles_per_s_render": round(n_tiles / t_render, 2) if t_render > 0 else None,
@@ -721,9 +812,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="env.reset seed (default: %(default)s)")
     parser.add_argument("--quality", choices=sorted(QUALITIES), default="fast",
                         help="fast: no shadows/reflections/MSAA; high: the model's visuals (default: %(default)s)")
-    parser.add_argument("--camera", default="front", help="camera of the model: front, side (default: %(default)s)")
+    parser.add_argument("--camera", default="video",
+                        help="video (a free camera framing the arm) or a camera of the model: front, side (default: %(default)s)")
     parser.add_argument("--ghost", action="store_true", help="draw a translucent arm at the reference q_d(t)")
     parser.add_argument("--crf", type=int, default=20, help="x264 quality, 0-51, lower is better (default: %(default)s)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes simulating the episodes (default: min(2, cpu count))")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -741,11 +835,12 @@ def main(args: argparse.Namespace) -> int:
         return 3
     path = render_video(args.policies, env_id=args.env, env_kwargs=env_kwargs, duration=args.duration, fps=args.fps,
                         size=parse_size(args.size), out=args.out, seed=args.seed, progress=not args.no_progress,
-                        ghost=args.ghost, quality=args.quality, camera=args.camera, crf=args.crf)
+                        ghost=args.ghost, quality=args.quality, camera=args.camera, crf=args.crf,
+                        workers=args.workers)
     meta = json.loads(path.with_name(path.name + ".json").read_text())
     tm = meta["timings"]
     print(f"wrote {path} ({meta['frame_size'][0]}x{meta['frame_size'][1]}, {tm['frames']} frames): "
-          f"simulate {sum(tm['simulate_s'].values()):.1f} s, render {tm['render_s']:.1f} s "
+          f"simulate {tm['simulate_wall_s']:.1f} s ({tm['workers']} workers), render {tm['render_s']:.1f} s "
           f"({tm['tiles_per_s_render']} tiles/s), overlay {tm['overlay_s']:.1f} s, encode {tm['encode_s']:.1f} s, "
           f"total {tm['total_s']:.1f} s")
     return 0

@@ -12,8 +12,26 @@ requested:
 * ``inertia_scale``: every link mass, link inertia and motor armature multiplied by this
   factor (so M, C q̇ and G all scale by it exactly); ``1.1`` = +10 %.
 
-Cost: per env one ``mj_kinematics + mj_comPos + mj_crb + mj_comVel + mj_rne`` (about 3 µs
-for the 3-joint arm); the batch is a loop over envs on one ``MjData``.
+Fast path (``active_joints=3``).  M(q), G(q) and C(q, q̇)q̇ are computed from
+``models/puma560.xml`` on the controller's own ``MjData``: an exact trigonometric
+regressor is identified at construction and checked against ``MjData``.  Joint 1's axis
+is vertical, so nothing depends on ``q1``; every entry of ``M`` and ``G`` is a
+trigonometric polynomial of ``(q2, q3)`` of degree <= 2 in each angle, and ``C(q, q̇)q̇``
+(the Christoffel symbols of ``M``) is a quadratic form in ``q̇`` whose coefficients are
+in the same span.  So, with the features ``φ(q) = [cos, sin](a q2 + b q3)`` for
+``a ∈ {0, 1, 2}``, ``b ∈ {−2, …, 2}`` and the monomials ``m(q̇) = [1, q̇_j q̇_k (j <= k)]``::
+
+    [vec M(q), C(q, q̇)q̇ + G(q)] = (φ(q) ⊗ m(q̇)) A
+
+with a constant matrix ``A``.  ``A`` is fitted by least squares on configurations
+sampled from the controller's own (possibly modified: ``payload_kg``, ``inertia_scale``)
+model, then checked at fresh random states; unless the fit reproduces ``mj_fullM`` and
+``mj_rne`` to 1e-10 (relative) the fast path is disabled and the ``MjData`` loop is used.
+For a batch this is a few vectorised numpy operations instead of a loop of MuJoCo calls.
+
+Reference path (always used for ``active_joints=6``): per env one ``mj_kinematics +
+mj_comPos + mj_crb + mj_comVel + mj_rne`` (about 3 µs for the 3-joint arm), a loop over
+envs on one ``MjData`` (:meth:`NominalModel.dynamics_reference`).
 """
 
 from __future__ import annotations
@@ -74,6 +92,60 @@ class NominalModel:
         self.data = mujoco.MjData(m)
         self._M = np.zeros((self.n, self.n))
         self._b = np.zeros(self.n)
+        self.regressor = self._identify() if self.n == 3 else None
+
+    # -- exact trigonometric regressor (3 joints) -----------------------------------------
+    def _features(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """``φ(q) ⊗ x ⊗ x`` with ``x = [1, q̇]``, ``(batch, F (n + 1)²)``."""
+        phi = np.sin(q @ self._freq + self._phase)  # (batch, F): cos via the +π/2 phase, [0] = 1
+        x = np.empty((q.shape[0], self.n + 1))
+        x[:, 0] = 1.0
+        x[:, 1:] = qd
+        xx = x[:, :, None] * x[:, None, :]
+        return (phi[:, :, None] * xx.reshape(q.shape[0], 1, -1)).reshape(q.shape[0], -1)
+
+    def _identify(self) -> np.ndarray | None:
+        """Fit ``A`` (see the module docstring) on this model; None if it is not exact."""
+        n = self.n
+        pairs = [(0, 0)] + [(a, b) for a in (0, 1, 2) for b in range(-2, 3) if (a, b) > (0, 0)]
+        freq, phase = [], []
+        for a, b in pairs:
+            for ph in ((np.pi / 2,) if (a, b) == (0, 0) else (np.pi / 2, 0.0)):  # cos, sin
+                freq.append([0.0, a, b])
+                phase.append(ph)
+        self._freq = np.array(freq).T  # (3, F)
+        self._phase = np.array(phase)
+        F, nx = len(phase), n + 1
+        # monomials of m(q̇): 1 and q̇_j q̇_k (j <= k), as entries of x ⊗ x, x = [1, q̇]
+        mono = [0] + [(j + 1) * nx + (k + 1) for j in range(n) for k in range(j, n)]
+        cols = np.array([f * nx * nx + m for f in range(F) for m in mono])
+        rng = np.random.default_rng(20240560)
+
+        def sample(count):
+            q = rng.uniform(-np.pi, np.pi, size=(count, n))
+            qd = rng.uniform(-3.0, 3.0, size=(count, n))
+            M, b = self.dynamics_reference(q, qd)
+            return q, qd, np.concatenate([M.reshape(count, n * n), b], axis=1)
+
+        q, qd, Y = sample(4 * len(cols))
+        X = self._features(q, qd)[:, cols]
+        # normal equations (the features are well conditioned on random samples; the fit
+        # is checked below, so an inexact solve cannot go unnoticed)
+        A = np.zeros((F * nx * nx, Y.shape[1]))
+        A[cols] = np.linalg.solve(X.T @ X, X.T @ Y)
+        q, qd, Y = sample(200)
+        err = np.abs(self._features(q, qd) @ A - Y).max()
+        self.regressor_error = float(err / np.abs(Y).max())
+        if not self.regressor_error <= 1e-10:
+            return None
+        return A
+
+    def _dynamics_regressor(self, q, qd, M_out, bias_out):
+        n = self.n
+        Y = self._features(q, qd) @ self.regressor
+        M_out[...] = Y[:, : n * n].reshape(-1, n, n)
+        bias_out[...] = Y[:, n * n :]
+        return M_out, bias_out
 
     def _one(self, q: np.ndarray, qd: np.ndarray) -> None:
         m, d = self.model, self.data
@@ -90,8 +162,22 @@ class NominalModel:
         """``M(q)`` ``(batch, n, n)`` and ``C(q, q̇)q̇ + G(q)`` ``(batch, n)``.
 
         ``q``, ``qd``: ``(batch, n)`` (rad, rad/s).  ``M_out``/``bias_out`` are filled
-        in place when given.
+        in place when given.  Uses the exact regressor when it was identified, else
+        :meth:`dynamics_reference`.
         """
+        if self.regressor is None:
+            return self.dynamics_reference(q, qd, M_out, bias_out)
+        q = np.asarray(q, dtype=np.float64)
+        qd = np.asarray(qd, dtype=np.float64)
+        batch = q.shape[0]
+        if M_out is None:
+            M_out = np.empty((batch, self.n, self.n))
+        if bias_out is None:
+            bias_out = np.empty((batch, self.n))
+        return self._dynamics_regressor(q, qd, M_out, bias_out)
+
+    def dynamics_reference(self, q, qd, M_out=None, bias_out=None):
+        """As :meth:`dynamics`, by MuJoCo calls on the own ``MjData``, one env at a time."""
         q = np.asarray(q, dtype=np.float64)
         qd = np.asarray(qd, dtype=np.float64)
         batch = q.shape[0]

@@ -128,7 +128,8 @@ class Puma560Env(EffectHost, gym.Env):
 
     ``r = -(tracking_weight * sum(e**2) + torque_weight * sum((tau / tau_puma)**2))``
     with ``e = q - q_d`` after the step and ``tau`` the applied command (after clipping),
-    normalised by the PUMA limits.  Defaults: ``tracking_weight = 100`` (1/rad^2),
+    normalised by the PUMA limits.  A diverged step gets ``-tracking_weight * 10 * n``
+    (as if every joint were off by sqrt(10) rad).  Defaults: ``tracking_weight = 100`` (1/rad^2),
     ``torque_weight = 1e-3``.  The two terms are ``info["reward_tracking"]`` and
     ``info["reward_torque"]``.
 
@@ -144,7 +145,9 @@ class Puma560Env(EffectHost, gym.Env):
     * Termination with ``info["diverged"] = True`` if the simulation diverges:
       MuJoCo's bad-acceleration warning, a non-finite state, a joint speed above
       ``divergence_velocity`` (rad/s) or a joint more than pi past its limit.  The
-      observation is never NaN: on divergence the last finite one is returned.
+      observation is never NaN: on divergence the last finite one is returned (and
+      non-finite torques in ``info`` read 0).  Call ``reset()`` after it: MuJoCo has
+      reset the state itself, so further steps are meaningless.
 
     ## Info
 
@@ -152,8 +155,10 @@ class Puma560Env(EffectHost, gym.Env):
     action), ``applied_torque`` (after the actuator faults), ``fault_torque``
     (applied - commanded), ``friction_torque`` and ``disturbance_torque`` (the
     generalised torques the plant received: ``-F`` and ``-tau_d`` etc.), all N*m and
-    averaged over the physics sub-steps of the control period; ``fault_active``
-    (bool per joint), ``fault_profile`` (gamma(t) of (4), per joint), ``action_clipped``
+    averaged over the physics sub-steps of the control period; ``fault_profile``
+    (gamma(t) of (4) per joint, the largest of the joint's faults, at the start of the
+    control interval, when this step's fault torques were evaluated), ``fault_active``
+    (``fault_profile > 0``), ``action_clipped``
     (joints clipped this step), ``diverged``, ``reward_tracking``, ``reward_torque``.
 
     ## Arguments
@@ -396,10 +401,14 @@ class Puma560Env(EffectHost, gym.Env):
         r_track = -self.tracking_weight * err2
         r_torque = -self.torque_weight * torque_cost
         reward = r_track + r_torque if not diverged else self._divergence_reward
-        profile = self._fault_profile(t) if faults else zeros
+        # gamma(t) at the start of the control interval: the time the fault torques of
+        # this step were evaluated (the first physics sub-step's).
+        profile = self._fault_profile(t - self.control_dt) if faults else zeros
         # One array for all per-joint info, sliced into fresh views: one allocation per step.
         buf = np.array(e + tau_cmd + tau + [a - b for a, b in zip(tau, tau_cmd)] + fr
                        + [a - b for a, b in zip(ext, fr)] + profile)
+        if diverged:  # the torques of a blown-up step may be NaN; info stays finite too
+            np.nan_to_num(buf, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         info = {
             "t": t,
             "tracking_error": buf[0:n],

@@ -14,7 +14,7 @@ from typing import Any
 import gymnasium as gym
 from gymnasium.utils import seeding
 
-from .effects import make_disturbance, make_fault
+from .effects import PaperLoadDisturbance, make_disturbance, make_fault
 from .host import EffectHost
 from .scenarios import ScenarioSampler
 
@@ -87,8 +87,8 @@ class RandomScenarioWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     The draw comes from ``sampler`` (default :class:`envs.scenarios.ScenarioSampler`)
     with this wrapper's generator, seeded by ``reset(seed=...)`` like an env's
     ``np_random``.  The previous draw's effects are removed first; the env's own
-    effects (given to ``gym.make``) stay.  ``info["scenario"]`` at reset holds the
-    drawn specs, so any episode can be re-run with ``gym.make(..., faults=...)``.
+    effects (given to ``gym.make``) stay; a drawn ``paper_load`` is dropped when the env
+    already applies (69).  ``info["scenario"]`` at reset holds the applied drawn specs, so any episode can be re-run with ``gym.make(..., faults=...)``.
 
     Example:
         >>> import gymnasium as gym, envs
@@ -117,6 +117,13 @@ class RandomScenarioWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         host = self._host
         duration = getattr(host, "duration", 10.0)
         scenario = self.sampler.sample(self._rng, duration=duration, active_joints=host._n_effect_joints)
+        # The paper's load (69) is one physical effect: if the env already has it, a
+        # drawn copy is dropped rather than applied twice.
+        own_types = {type(d) for d in host.disturbances}
+        scenario["disturbances"] = [
+            spec for spec in scenario["disturbances"]
+            if not (spec["type"] == "paper_load" and PaperLoadDisturbance in own_types)
+        ]
         self._installed = [host.add_effect(spec) for spec in (*scenario["faults"], *scenario["disturbances"])]
         self.scenario = scenario
         obs, info = self.env.reset(seed=seed, options=options)

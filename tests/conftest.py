@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pytest
+
+# mujoco picks its GL backend when it is first imported; some test modules import mujoco before
+# envs (which sets this default itself), so set the env's documented default here first.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 DATA = Path(__file__).resolve().parent / "data"
 

@@ -3,21 +3,21 @@
 # Puma560-v0 and Puma560Fault-v0 train on the same fault-randomised episodes (the env's own
 # faults are replaced by scenario draws); the id names the plant and the evaluation.
 Puma560Fault-v0: &puma
-  n_timesteps: !!float 1.2e5
+  n_timesteps: !!float 1.5e5
   policy: MlpPolicy
   learning_rate: !!float 3e-4
   buffer_size: 300000
-  batch_size: 256
+  batch_size: 128
   learning_starts: 2000
   gamma: 0.98
   tau: 0.01
   train_freq: 1
   gradient_steps: 1
   ent_coef: auto
-  policy_kwargs: {net_arch: [256, 256]}
+  policy_kwargs: {net_arch: [64, 64]}
   normalize: false
-  eval_freq: 20000
-  checkpoint_freq: 20000
+  eval_freq: 15000
+  checkpoint_freq: 15000
   env_kwargs: {duration: 20.0}
   env_wrapper:
     - envs.RandomScenarioWrapper:

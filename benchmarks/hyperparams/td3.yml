@@ -4,7 +4,7 @@ Puma560Fault-v0: &puma
   policy: MlpPolicy
   learning_rate: !!float 1e-3
   buffer_size: 300000
-  batch_size: 256
+  batch_size: 128
   learning_starts: 2000
   gamma: 0.98
   tau: 0.005
@@ -13,10 +13,10 @@ Puma560Fault-v0: &puma
   policy_delay: 2
   noise_type: normal
   noise_std: 0.1
-  policy_kwargs: {net_arch: [256, 256]}
+  policy_kwargs: {net_arch: [64, 64]}
   normalize: false
-  eval_freq: 25000
-  checkpoint_freq: 25000
+  eval_freq: 15000
+  checkpoint_freq: 15000
   env_kwargs: {duration: 20.0}
   env_wrapper:
     - envs.RandomScenarioWrapper:

@@ -159,8 +159,11 @@ def _make_callback_class():
     class EvalCurveCallback(BaseCallback):
         """Evaluate on the paper scenarios every ``eval_freq`` steps; record the curve; package ``latest``."""
 
-        def __init__(self, *, eval_freq: int, eval_duration: float, make_policy, package, t0: float):
+        def __init__(self, *, eval_freq: int, eval_duration: float, make_policy, package, t0: float,
+                     max_wall_s: float | None = None):
             super().__init__(verbose=0)
+            self.max_wall_s = max_wall_s
+            self.stopped_by_wall = False
             self.eval_freq = eval_freq
             self.eval_duration = eval_duration
             self.make_policy = make_policy
@@ -172,6 +175,11 @@ def _make_callback_class():
         def _on_step(self) -> bool:
             if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
                 self.evaluate()
+            if self.max_wall_s is not None and time.perf_counter() - self.t0 > self.max_wall_s:
+                self.stopped_by_wall = True
+                print(f"[train] wall-time budget {self.max_wall_s:.0f}s reached at {self.num_timesteps} steps; stopping",
+                      flush=True)
+                return False
             return True
 
         def evaluate(self) -> dict[str, Any]:
@@ -199,8 +207,8 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
           out: str | Path, log_dir: str | Path | None = None, eval_freq: int | None = None,
           eval_duration: float = 40.0, checkpoint_freq: int | None = None, progress_bar: bool = False,
           baselines: tuple[str, ...] = ("pid", "ctc"), hyperparams_path: str | Path | None = None,
-          tensorboard: bool = True) -> dict[str, Any]:
-    """Train, evaluate and write ``OUT.zip`` + ``OUT.json``; return the metadata.
+          tensorboard: bool = True, max_wall_s: float | None = None, return_model: bool = False):
+    """Train, evaluate and write ``OUT.zip`` + ``OUT.json``; return the metadata (and the model if ``return_model``).
 
     Parameters
     ----------
@@ -220,6 +228,9 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
         In RL steps (default from the YAML, else timesteps // 10; 0 disables).
     eval_duration : float
         s per evaluation episode (40: the paper's runs).
+    max_wall_s : float, optional
+        Stop training once this many seconds have passed (the metadata records the
+        timesteps actually trained and ``stopped_by_wall_time``).
     baselines : tuple of str
         Controllers evaluated by the same loop at the end, for the metadata.
     """
@@ -327,6 +338,7 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
             "training_episode_s": float(env_kwargs.get("duration", 40.0)),
             "versions": versions(),
             "evaluation": {"duration_s": eval_duration, "scenarios": results, **(extra or {})},
+            "stopped_by_wall_time": bool(eval_cb.stopped_by_wall),
             "training_curve": curve, "zip_sha256": sha256_file(zip_path), "selection": selection,
         }
         validate_metadata(meta)
@@ -335,7 +347,8 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
 
     t0 = time.perf_counter()
     Eval = _make_callback_class()
-    eval_cb = Eval(eval_freq=eval_freq, eval_duration=eval_duration, make_policy=make_policy, package=package, t0=t0)
+    eval_cb = Eval(eval_freq=eval_freq, eval_duration=eval_duration, make_policy=make_policy, package=package, t0=t0,
+                   max_wall_s=max_wall_s)
     callbacks = [eval_cb]
     if checkpoint_freq > 0:
         callbacks.append(CheckpointCallback(save_freq=checkpoint_freq, save_path=str(log_dir / "checkpoints"),
@@ -359,7 +372,7 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
     print(f"[train] done: wall={wall:.0f}s steps/s={meta['steps_per_s']:.1f} -> {out}.zip "
           + " ".join(f"{k}={v['mean_rmse']:.5f}" for k, v in results.items()), flush=True)
     vec_env.close()
-    return meta
+    return (meta, model) if return_model else meta
 
 
 def _zero_actor_output(model) -> None:
@@ -400,6 +413,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--eval-duration", type=float, default=40.0, help="s per evaluation episode")
     parser.add_argument("--checkpoint-freq", type=int, default=None, help="checkpoint every N RL steps (0: off)")
     parser.add_argument("--hyperparams", default=None, help="YAML file (default benchmarks/hyperparams/ALGO.yml)")
+    parser.add_argument("--max-wall", type=float, default=None, metavar="S",
+                        help="stop training after S seconds of wall time (ships what was trained, recorded in the json)")
     parser.add_argument("--no-progress-bar", action="store_true")
 
 
@@ -413,7 +428,7 @@ def main(args: argparse.Namespace) -> int:
     meta = train(args.algo, args.env, residual=args.residual, timesteps=args.timesteps, seed=args.seed, out=out,
                  log_dir=args.log_dir, eval_freq=args.eval_freq, eval_duration=args.eval_duration,
                  checkpoint_freq=args.checkpoint_freq, progress_bar=not args.no_progress_bar,
-                 hyperparams_path=args.hyperparams)
+                 hyperparams_path=args.hyperparams, max_wall_s=args.max_wall)
     json.dump({"out": str(out), "wall_time_s": meta["wall_time_s"], "steps_per_s": meta["steps_per_s"],
                "evaluation": {k: v["mean_rmse"] for k, v in meta["evaluation"]["scenarios"].items()}},
               sys.stdout, indent=2)

@@ -280,3 +280,35 @@ def test_rerun_command_reproduces_the_scenario(reference_sweep):
     env = gym.make(opts["--env"], duration=float(opts["--duration"]), **kwargs)
     res = evaluate(load_policy(opts["--policy"], env), env, seed=int(opts["--seed"]), record=False)
     assert rmse(res.e).tolist() == [row[f"rmse_{j + 1}"] for j in range(3)]
+
+
+def test_a_real_interruption_loses_only_the_runs_in_flight(tmp_path):
+    """Ctrl-C (SIGINT to the process group) in the middle of a CLI sweep, then a rerun."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "sweep"
+    n = 30
+    cmd = [sys.executable, "-m", "benchmarks.cli", "sweep", "--policies", "pid", "--n", str(n), "--duration", "0.5",
+           "--workers", "2", "--seed", "3", "--out", str(out), "--no-progress"]
+    env = {**os.environ, "PYTHONPATH": str(Path(sweep.__file__).resolve().parent.parent)}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    path = out / "results.csv"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        if path.exists() and path.read_text().count("\n") >= 4:  # header + 3 rows
+            break
+        time.sleep(0.02)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err.decode()
+    assert b"rerun the same command to resume" in err
+    done = read_results(path)
+    assert 3 <= len(done) < n
+    summary = run_sweep(["pid"], n, out=out, duration=0.5, seed=3, workers=1, progress=False, report=False)
+    assert summary["n_skipped"] == len(done) and summary["n_new"] == n - len(done)
+    keys = [r["scenario_index"] for r in read_results(path)]
+    assert sorted(keys) == list(range(n))

@@ -65,7 +65,7 @@ def test_gain_fault(run_env, rate, end):
         expected[1] *= 1.0 + gamma(t, ONSET, rate, end) * (0.15 - 1.0)
         np.testing.assert_allclose(info["applied_torque"], expected, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(info["fault_torque"], info["applied_torque"] - info["commanded_torque"], atol=1e-12)
-        g_now = gamma(info["t"], ONSET, rate, end)  # fault state at info["t"]
+        g_now = gamma(t, ONSET, rate, end)  # fault state at t_k, when the torques were evaluated
         assert info["fault_profile"][1] == pytest.approx(g_now, abs=1e-12)
         assert list(info["fault_active"]) == [False, g_now > 0, False]
     # chosen times: before onset, first step after onset, and t_k = 0.0205 = onset + 1/rate ... not on

@@ -1,0 +1,59 @@
+"""puma560 run: one episode as one JSON object, custom fault specs, bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from benchmarks.cli import main as cli_main
+from benchmarks.run import run_one
+
+FIELDS = {"policy", "params", "env", "env_kwargs", "seed", "duration", "rmse", "max_abs_error", "rms_torque",
+          "chattering", "diverged", "wall_s"}
+
+
+def test_custom_fault_spec_through_the_cli(tmp_path):
+    spec = {"faults": [{"type": "gain", "joint": 2, "value": 0.3, "onset": 0.25}]}
+    out = tmp_path / "r.json"
+    assert cli_main(["run", "--policy", "ctc", "--env", "Puma560-v0", "--env-kwargs", json.dumps(spec),
+                     "--duration", "0.5", "--seed", "1", "--out", str(out)]) == 0
+    obj = json.loads(out.read_text())
+    assert FIELDS <= set(obj)
+    assert obj["policy"] == "ctc" and obj["params"] == "paper" and obj["env"] == "Puma560-v0" and obj["seed"] == 1
+    assert obj["env_kwargs"] == spec and obj["duration"] == 0.5 and obj["diverged"] is False
+    (fault,) = obj["faults"]
+    assert fault["onset_s"] == 0.25 and fault["joints"] == [2]
+    # the loss of effectiveness hurts joint 2 after the onset
+    assert fault["rmse_after"][1] > 3 * fault["rmse_before"][1]
+    # same numbers as the library call without the fault -> different
+    clean = run_one("ctc", "Puma560-v0", duration=0.5, seed=1)
+    assert clean["faults"] == [] and clean["rmse"][1] < obj["rmse"][1]
+    again = run_one("ctc", "Puma560-v0", env_kwargs=spec, duration=0.5, seed=1)
+    assert again["rmse"] == obj["rmse"]  # deterministic
+
+
+def test_stdout_json(capsys):
+    assert cli_main(["run", "--policy", "pid", "--env", "Puma560Fault-v0", "--duration", "0.05"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert FIELDS <= set(obj) and len(obj["rmse"]) == 3 and np.all(np.isfinite(obj["chattering"]))
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--policy", "nope", "--env", "Puma560-v0"], "Available: .*afismc_do"),
+        (["--policy", "ctc", "--env", "Nope-v0"], "Unknown env id"),
+        (["--policy", "ctc", "--env", "Puma560-v0", "--env-kwargs", '{"duraton": 1}'], "duraton"),
+        (["--policy", "ctc", "--env", "Puma560-v0", "--env-kwargs", '{"faults": [{"type": "gain", "joint": 9, "value": 0.5}]}'], "joint"),
+        (["--policy", "ctc", "--env", "Puma560-v0", "--env-kwargs", "[1, 2]"], "JSON object"),
+        (["--policy", "ctc", "--env", "Puma560-v0", "--env-kwargs", "{bad"], "JSON object"),
+        (["--policy", "ctc", "--env", "Puma560-v0", "--params", "best"], "params"),
+    ],
+)
+def test_bad_input(argv, message, capsys, tmp_path):
+    out = tmp_path / "x.json"
+    assert cli_main(["run", *argv, "--duration", "0.01", "--out", str(out)]) == 2
+    import re
+
+    assert re.search(message, capsys.readouterr().err)
+    assert not out.exists()
