@@ -52,7 +52,7 @@ FIGURE_POLICIES = ["ctc", "pid", "nftsmc", "afismc_do"]
 #: Controller signals kept for the figures.
 TRACE_SIGNALS = ("disturbance_estimate", "fls_output", "k_s", "rho_hat")
 #: Remaining effectiveness of actuator 2 in the gain-fault sweep (0.15 is (71)).
-SWEEP_EFFECTIVENESS = (1.0, 0.7, 0.5, 0.3, 0.15)
+SWEEP_EFFECTIVENESS = (1.0, 0.5, 0.3, 0.15)
 ROW_FIELDS = ["scenario", "env_id", "policy", "params", "seed", "duration_s", "rmse", "rmse_mean", "rmse_max",
               "max_abs_error", "rms_torque", "chattering", "faults", "diverged", "diverged_at_s", "steps", "wall_s",
               "do_error_rms", "parameters"]
@@ -105,6 +105,10 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     try:
         params = job["params"]
         policy = load_policy(job["policy"], env, params=params if is_controller(job["policy"]) else "paper")
+        if job.get("overrides"):  # sensitivity runs: the set's values with some replaced
+            import controllers
+
+            policy = controllers.make_controller(job["policy"], env, **{**_jsonable_params(policy), **job["overrides"]})
         progress = job.get("progress", False)
         if isinstance(progress, dict):
             progress = {**progress, "desc": f"{job['policy']}|{params}|{job['scenario']}"}
@@ -207,6 +211,40 @@ def gain_fault_sweep(*, params: str, duration: float, seed: int, workers: int, p
                      "diverged": r["diverged"], "diverged_at_s": r["diverged_at_s"],
                      "do_error_rms": r["do_error_rms"]})
     return {"policy": policy, "params": params, "onset_s": onset, "duration_s": duration, "joint": 2, "rows": rows}
+
+
+#: Initial NFTSMC gains ρ̂(0) of the sensitivity runs (rad/s²); the paper does not state it.
+RHO_HAT0_VALUES = (0.0, 10.0, 50.0)
+
+
+def rho_hat0_sweep(*, params: str, duration: float, seed: int, workers: int, progress: bool,
+                   base_rows: list[dict], values=RHO_HAT0_VALUES) -> dict[str, Any]:
+    """NFTSMC on both scenarios for each ρ̂(0) in ``values`` (other parameters: set ``params``).
+
+    Rows of the main run whose ``rho_hat0`` equals a value are reused.
+    """
+    onsets = [o for o in _paper_data()["fault_onsets_s"] if o < duration]
+    have = {}
+    for r in base_rows:
+        if r["policy"] == "nftsmc" and r["params"] == params:
+            have[(r["scenario"], float(np.max(r["parameters"]["rho_hat0"])))] = r
+    jobs, keys = [], []
+    for v in values:
+        for scen, env_id in SCENARIOS.items():
+            if (scen, float(v)) in have:
+                continue
+            jobs.append({"scenario": scen, "env_id": env_id, "env_kwargs": {}, "policy": "nftsmc", "params": params,
+                         "overrides": {"rho_hat0": float(v)}, "seed": seed, "duration": duration, "trace": False,
+                         "fault_onsets": onsets})
+            keys.append((scen, float(v)))
+    for key, res in zip(keys, _run_jobs(jobs, workers=workers, progress=progress)):
+        have[key] = res["row"]
+    rows = []
+    for v in values:
+        pick = {s: have[(s, float(v))] for s in SCENARIOS}
+        rows.append({"rho_hat0": float(v), **{s: {k: r[k] for k in ("rmse", "rmse_mean", "diverged", "diverged_at_s")}
+                                              for s, r in pick.items()}})
+    return {"params": params, "rows": rows}
 
 
 def _parse_list(value: str | None, allowed: list[str] | None, field: str) -> list[str] | None:
@@ -328,6 +366,10 @@ def run_paper(
                         if c["holds"] is not None)
             if needs:
                 mech[ps] = gain_fault_sweep(params=ps, duration=duration, seed=seed, workers=workers, progress=progress)
+
+    if mechanism and "nftsmc" in controller_policies:
+        mech["nftsmc_rho_hat0"] = {ps: rho_hat0_sweep(params=ps, duration=duration, seed=seed, workers=workers,
+                                                      progress=progress, base_rows=rows) for ps in active_sets}
 
     meta = {
         "command": "puma560 paper",

@@ -16,7 +16,7 @@ The paper's claims and the criteria used here
     ``0.5 <= ours / paper <= 2``, and no divergence.
 ``afismc_no_big_difference``
     "No big difference between normal and fault operation" for AFISMC-DO: on every joint
-    ``|RMSE_fault - RMSE_normal| <= max(0.5 RMSE_normal, 0.5 mrad)`` and no divergence (the
+    ``abs(RMSE_fault - RMSE_normal) <= max(0.5 RMSE_normal, 0.5 mrad)`` and no divergence (the
     paper's own numbers differ by at most 0.0001 rad, 5 %).
 ``ctc_degrades``
     "CTC degrading strongly under faults": CTC's mean RMSE under the faults at least 2x its
@@ -102,14 +102,14 @@ def evaluate_claims(rows: list[dict], paper_data: dict, *, params: str) -> list[
         ranking = sorted(ORDER, key=lambda p: -_score(rs[p]))
         claim["holds"] = not broken
         claim["evidence"] = "measured mean RMSE: " + ", ".join(
-            f"{_name(p)} {'diverged' if rs[p]['diverged'] else fmt(rs[p]['rmse_mean'])}" for p in ORDER
-        ) + f" rad; measured order (worst first): {' > '.join(_name(p) for p in ranking)}"
+            f"{_name(p)} {_mean_text(rs[p])}" for p in ORDER
+        ) + f"; measured order (worst first): {' > '.join(_name(p) for p in ranking)}"
         for a, b in broken:
             ra, rb = rs[a], rs[b]
             pa, pb = np.mean(table[scen][a]), np.mean(table[scen][b])
             worst_j = int(np.argmax(np.asarray(rb["rmse"]) / np.maximum(np.asarray(ra["rmse"]), 1e-300)))
             claim["mechanism"].append(
-                f"{_name(a)} ({fmt(ra['rmse_mean'])} rad) is not worse than {_name(b)} ({'diverged' if rb['diverged'] else fmt(rb['rmse_mean'])} rad); "
+                f"{_name(a)} ({_mean_text(ra)}) is not worse than {_name(b)} ({_mean_text(rb)}); "
                 f"the paper has {fmt(pa)} vs {fmt(pb)}. Ours/paper: {_name(a)} ×{fmt(ra['rmse_mean'] / pa, 3)}, "
                 f"{_name(b)} ×{fmt(rb['rmse_mean'] / pb, 3)}; the largest gap is on joint {worst_j + 1} "
                 f"({fmt(ra['rmse'][worst_j])} vs {fmt(rb['rmse'][worst_j])} rad)."
@@ -157,7 +157,7 @@ def evaluate_claims(rows: list[dict], paper_data: dict, *, params: str) -> list[
     # -- no big difference
     claim = {"id": "afismc_no_big_difference", "figure": f"figures/{params}/fig5_errors_fault.png",
              "claim": "no big difference between normal and fault operation for AFISMC-DO",
-             "criterion": (f"|RMSE_fault − RMSE_normal| <= max({NO_BIG_DIFF_REL:g} RMSE_normal, {NO_BIG_DIFF_ABS_RAD * 1e3:g} mrad) "
+             "criterion": (f"abs(RMSE_fault − RMSE_normal) <= max({NO_BIG_DIFF_REL:g} RMSE_normal, {NO_BIG_DIFF_ABS_RAD * 1e3:g} mrad) "
                            "on every joint, no divergence"),
              "mechanism": []}
     if rn is None or rf is None:
@@ -191,6 +191,13 @@ def evaluate_claims(rows: list[dict], paper_data: dict, *, params: str) -> list[
             claim["mechanism"].append(f"CTC RMSE per window: {fw}." if fw else "no fault windows recorded")
     out.append(claim)
     return out
+
+
+def _mean_text(r: dict) -> str:
+    """'0.0123 rad' or 'diverged at 39.3 s, 0.307 rad before'."""
+    if r["diverged"]:
+        return f"diverged at {fmt(r['diverged_at_s'])} s; {fmt(r['rmse_mean'])} rad before"
+    return f"{fmt(r['rmse_mean'])} rad"
 
 
 def _fault_windows(r: dict) -> str:
@@ -292,7 +299,7 @@ def render_report(rows: list[dict], meta: dict, mechanism: dict, paper_data: dic
             if c["holds"] is False and c.get("figure"):
                 L.append(f"  * figure: [{c['figure']}]({c['figure']})")
         mech = mechanism.get(ps)
-        if mech:
+        if mech and mech.get("rows"):
             L.append("")
             L.append(f"**Gain-fault mechanism (evidence run, `mechanism.json`).** {_name(mech['policy'])} with only a loss of "
                      f"effectiveness on actuator {mech['joint']} from {fmt(mech['onset_s'])} s (no other fault), remaining "
@@ -317,6 +324,21 @@ def render_report(rows: list[dict], meta: dict, mechanism: dict, paper_data: dic
                     L.append(f"From g = {fmt(rs[0]['effectiveness'])} to g = {fmt(rs[-1]['effectiveness'])} the DO pole falls "
                              f"×{fmt(rs[0]['do_pole_per_s'] / rs[-1]['do_pole_per_s'], 3)} and the joint-2 RMSE after the onset rises "
                              f"×{fmt(e_last / e_first, 3)}; {len(mech['rows']) - len(worst_ok)} of {len(mech['rows'])} runs diverged.")
+        sweep = (mechanism.get("nftsmc_rho_hat0") or {}).get(ps)
+        if sweep:
+            L.append("")
+            L.append(f"**NFTSMC and its unstated initial gain ρ̂(0) (evidence run, `mechanism.json`).** Mean RMSE over "
+                     f"joints (rad) with every other parameter as in the `{ps}` set:")
+            L.append("")
+            L.append("| ρ̂(0) (rad/s²) | normal | fault | paper normal / fault |")
+            L.append("|---|---|---|---|")
+            tn, tf = paper_data["table_ii_normal_rmse"]["nftsmc"], paper_data["table_iii_fault_rmse"]["nftsmc"]
+            for r in sweep["rows"]:
+                L.append(f"| {fmt(r['rho_hat0'])} | {_mean_text(r['normal'])} | {_mean_text(r['fault'])} | "
+                         f"{fmt(np.mean(tn))} / {fmt(np.mean(tf))} |")
+            vals = [r["fault"]["rmse_mean"] for r in sweep["rows"]]
+            L.append("")
+            L.append(f"Under the faults the mean RMSE spans ×{fmt(max(vals) / min(vals), 3)} over these ρ̂(0) values.")
         L.append("")
 
     for ps in params_sets:

@@ -54,15 +54,18 @@ Backends
 --------
 ``local``: a :class:`concurrent.futures.ProcessPoolExecutor` (``forkserver`` start
 method where available, else ``spawn``: never ``fork`` after MuJoCo is loaded), with a
-tqdm progress bar; ``workers=1`` runs in the calling process.  ``ray``: the same
+tqdm progress bar (``workers=1`` is a pool of one).  ``ray``: the same
 :func:`run_task` as Ray tasks, on ``ray.init(address)`` or a local Ray
-(``pip install .[ray]``).  Both give bit-identical metrics for the same seed.
+(``pip install .[ray]``; on a cluster the package must be installed on every node).
+Every worker runs with one BLAS/OpenMP thread (:data:`WORKER_ENV`), so both give
+bit-identical metrics for the same seed, whatever the worker count.  (In a process with
+multi-threaded OpenBLAS the same episode can differ in the last bits.)
 
 Throughput
 ----------
 ``closed-loop env steps/s`` over the whole sweep (all tasks run by this invocation,
 divided by its wall time, pool start-up included).  With ``single_process_tasks=k``
-the first ``k`` tasks run in the calling process first, which measures the
+the first ``k`` tasks run first on one worker process, which measures the
 single-process rate in the same run; :func:`sweep_throughput` times the same task set
 with 1 and with K workers.
 """
@@ -77,7 +80,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -404,60 +407,90 @@ def read_results(path: str | os.PathLike, *, repair: bool = False) -> list[dict[
 # --------------------------------------------------------------------------- backends
 
 
+#: Set in every worker before numpy loads: one BLAS/OpenMP thread per worker (the workers
+#: are the parallelism), and the same thread count everywhere, because OpenBLAS's threaded
+#: kernels sum in an order that depends on the thread count, which changes results in the
+#: last bits (measured: the controllers' nominal-model fit).  This is what makes the
+#: backends bit-identical.
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+_forkserver_ours = False
+
+
 def _worker_init() -> None:
-    """One thread per worker: the workers are the parallelism."""
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = "1"
     import sys
 
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
 
 
-def _local_context():
-    import multiprocessing as mp
+@contextlib.contextmanager
+def _worker_environment():
+    """``os.environ`` with :data:`WORKER_ENV` while worker processes are started."""
+    saved = {k: os.environ.get(k) for k in WORKER_ENV}
+    os.environ.update(WORKER_ENV)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
-    methods = mp.get_all_start_methods()
-    if "forkserver" in methods:
-        ctx = mp.get_context("forkserver")
-        # The fork server imports these once; every worker forks from it, already loaded.
-        ctx.set_forkserver_preload(["benchmarks.sweep", "envs", "controllers"])
-        return ctx
+
+def _local_context():
+    """``forkserver`` (preloaded with the sweep's modules) or ``spawn``; never ``fork``.
+
+    A fork server that someone else started may have loaded numpy with other thread
+    settings, so then ``spawn`` is used.
+    """
+    import multiprocessing as mp
+    from multiprocessing import forkserver
+
+    global _forkserver_ours
+    if "forkserver" in mp.get_all_start_methods():
+        running = getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None) is not None
+        if not running or _forkserver_ours:
+            ctx = mp.get_context("forkserver")
+            # The fork server imports these once; every worker forks from it, already loaded.
+            ctx.set_forkserver_preload(["benchmarks.sweep", "benchmarks.evaluate", "benchmarks.metrics",
+                                        "benchmarks.policies", "envs", "controllers"])
+            _forkserver_ours = True
+            return ctx
     return mp.get_context("spawn")
 
 
 def _run_local(tasks: list[dict], workers: int, on_row) -> None:
-    if workers == 1:
-        for task in tasks:
-            on_row(run_task(task))
-        return
+    """Run ``tasks`` on a pool of ``workers`` processes (also for 1: the same process set-up)."""
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_local_context(), initializer=_worker_init)
-    try:
-        # Keep at most 2 tasks per worker queued: an interruption then loses only those in flight.
-        pending: set = set()
-        it = iter(tasks)
-        for task in it:
-            pending.add(pool.submit(run_task, task))
-            if len(pending) >= 2 * workers:
-                break
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in done:
-                on_row(fut.result())
-                task = next(it, None)
-                if task is not None:
-                    pending.add(pool.submit(run_task, task))
-    except BaseException:
-        # Interrupted (Ctrl-C) or a task failed: stop now; the rows already written stay,
-        # only the tasks in flight are lost.
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            with contextlib.suppress(Exception):
-                proc.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
+    with _worker_environment():
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=_local_context(), initializer=_worker_init)
+        try:
+            # At most 2 tasks per worker queued: an interruption loses only those in flight.
+            pending: set = set()
+            it = iter(tasks)
+            for task in it:
+                pending.add(pool.submit(run_task, task))
+                if len(pending) >= 2 * workers:
+                    break
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    on_row(fut.result())
+                    task = next(it, None)
+                    if task is not None:
+                        pending.add(pool.submit(run_task, task))
+        except BaseException:
+            # Interrupted (Ctrl-C) or a task failed: stop now; the rows already written
+            # stay, only the tasks in flight are lost.
+            for proc in list(getattr(pool, "_processes", {}).values()):
+                with contextlib.suppress(Exception):
+                    proc.terminate()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
 
 
 def _run_ray(tasks: list[dict], workers: int, address: str | None, on_row) -> None:
@@ -467,11 +500,11 @@ def _run_ray(tasks: list[dict], workers: int, address: str | None, on_row) -> No
         raise ValueError("--backend ray needs Ray: pip install '.[ray]' (or pip install 'ray>=2.30')") from None
     started = False
     if not ray.is_initialized():
+        runtime_env = {"env_vars": dict(WORKER_ENV)}
         if address:
-            ray.init(address=address, log_to_driver=False)
+            ray.init(address=address, log_to_driver=False, runtime_env=runtime_env)
         else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
-                     runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}})
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
         started = True
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
@@ -531,6 +564,7 @@ def run_sweep(
     progress: bool = True,
     max_tasks: int | None = None,
     report: bool = True,
+    success_rmse: float | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) a sweep and write ``out/results.csv``, ``out/sweep.json`` and the report.
 
@@ -555,7 +589,7 @@ def run_sweep(
     ray_address : str, optional
         Connect to this Ray cluster instead of starting a local one.
     single_process_tasks : int
-        Run the first this-many pending tasks in this process before the parallel phase,
+        Run the first this-many pending tasks on one worker process before the parallel phase,
         to measure the single-process rate in the same run (their rows are kept).
     progress : bool
         Show a tqdm progress bar.
@@ -563,6 +597,9 @@ def run_sweep(
         Stop after this many new tasks (a partial sweep; used to test resuming).
     report : bool
         Write the summary report and figures (:mod:`benchmarks.sweep_report`).
+    success_rmse : float, optional
+        Success threshold on ``rmse_mean`` for the report, rad (default
+        :data:`benchmarks.sweep_report.SUCCESS_RMSE`, 0.05).
 
     Returns
     -------
@@ -587,7 +624,7 @@ def run_sweep(
         raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
     if backend not in ("local", "ray"):
         raise ValueError(f"backend must be 'local' or 'ray', got {backend!r}")
-    workers = _check_int(os.cpu_count() or 1 if workers is None else workers, "workers", lo=1)
+    workers = _check_int((os.cpu_count() or 1) if workers is None else workers, "workers", lo=1)
     single_process_tasks = _check_int(single_process_tasks, "single_process_tasks", lo=0)
     if max_tasks is not None:
         max_tasks = _check_int(max_tasks, "max_tasks", lo=0)
@@ -633,20 +670,22 @@ def run_sweep(
         tasks = tasks[:max_tasks]
 
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-    atomic_write_json(config_path, {**config, "scenarios_source": scenarios_source, "created": started,
-                                    "versions": versions()})
+    created = json.loads(config_path.read_text()).get("created", started) if config_path.exists() else started
+    atomic_write_json(config_path, {**config, "scenarios_source": scenarios_source, "created": created,
+                                    "updated": started, "versions": versions()})
 
     bar = None
     if progress and tasks:
         from tqdm import tqdm
 
         bar = tqdm(total=len(tasks), desc=f"sweep ({backend}, {workers} workers)", unit="run")
-    timing = {"steps": 0, "tasks": 0}
+    timing = {"steps": 0, "tasks": 0, "task_wall_s": 0.0}
 
     def on_row(row: dict) -> None:
         append_csv_row(results_path, row, RESULT_COLUMNS)
         timing["steps"] += row["n_steps"]
         timing["tasks"] += 1
+        timing["task_wall_s"] += row["wall_s"]
         if bar is not None:
             bar.update(1)
 
@@ -655,9 +694,10 @@ def run_sweep(
     try:
         k = min(single_process_tasks, len(tasks))
         if k:
-            for task in tasks[:k]:
-                on_row(run_task(task))
-            single = {"tasks": k, "steps": timing["steps"], "wall_s": time.perf_counter() - t_start}
+            _run_local(tasks[:k], 1, on_row)
+            # Rate from the tasks' own wall times (the pool start-up excluded), which can only
+            # flatter the single process: the speed-up below is, if anything, an underestimate.
+            single = {"tasks": k, "steps": timing["steps"], "wall_s": timing["task_wall_s"]}
         rest = tasks[k:]
         t_par = time.perf_counter()
         steps_before = timing["steps"]
@@ -682,7 +722,8 @@ def run_sweep(
     if report:
         from benchmarks.sweep_report import write_report
 
-        summary["report"] = str(write_report(out))
+        kw = {} if success_rmse is None else {"success_rmse": success_rmse}
+        summary["report"] = str(write_report(out, **kw))
     return summary
 
 
@@ -705,7 +746,7 @@ def sweep_throughput(*, policies: Sequence[str] = ("pid", "afismc_do"), n: int =
     """Sweep throughput with ``workers`` processes against one process, measured in the same call.
 
     The same ``n`` scenarios x ``policies`` are swept twice into temporary folders:
-    once with ``workers=1`` (in this process) and once with ``workers`` (default
+    once with ``workers=1`` (a pool of one process) and once with ``workers`` (default
     ``os.cpu_count()``) on ``backend``.  The parallel figure includes the pool start-up.
 
     Returns
@@ -717,7 +758,7 @@ def sweep_throughput(*, policies: Sequence[str] = ("pid", "afismc_do"), n: int =
     """
     import tempfile
 
-    workers = _check_int(os.cpu_count() or 1 if workers is None else workers, "workers", lo=1)
+    workers = _check_int((os.cpu_count() or 1) if workers is None else workers, "workers", lo=1)
     with tempfile.TemporaryDirectory(prefix="puma560-sweep-perf-") as tmp:
         one = run_sweep(policies, n, out=Path(tmp) / "one", duration=duration, seed=seed, workers=1,
                         progress=False, report=False)
@@ -748,8 +789,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, help="worker processes / local Ray CPUs (default: all cores)")
     parser.add_argument("--out", default="results/sweep", help="output folder (default results/sweep)")
     parser.add_argument("--single-process-tasks", type=int, default=None,
-                        help="run this many tasks in-process first to measure the single-process rate "
+                        help="run this many tasks on one process first to measure the single-process rate "
                              "(default: one per policy when workers > 1)")
+    parser.add_argument("--success-rmse", type=float, default=None,
+                        help="success threshold on the mean joint RMSE, rad (default 0.05)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -761,7 +804,8 @@ def main(args: argparse.Namespace) -> int:
     try:
         summary = run_sweep(args.policies, args.n, out=args.out, scenarios=args.scenarios, duration=args.duration,
                             seed=args.seed, backend=args.backend, workers=workers, ray_address=args.ray_address,
-                            single_process_tasks=single, progress=not args.no_progress)
+                            single_process_tasks=single, progress=not args.no_progress,
+                            success_rmse=args.success_rmse)
     except KeyboardInterrupt:
         import sys
 

@@ -195,8 +195,9 @@ def _throughput_lines(runs: Sequence[Mapping[str, Any]]) -> list[str]:
             f"{_fmt(tp['wall_s'], '.1f')} | {_fmt(tp['steps_per_s'], ',.0f')} | {_fmt(sp.get('steps_per_s'), ',.0f')} | "
             f"{_fmt(pp.get('steps_per_s'), ',.0f')} | {_fmt(tp.get('speedup_parallel_over_single'), '.2f')} |"
         )
-    lines += ["", "The single-process rate is measured in the same invocation on its first tasks, run in the "
-              "calling process before the parallel phase; the speed-up is parallel-phase steps/s over it "
+    lines += ["", "The single-process rate is measured in the same invocation on its first tasks, run on one "
+              "worker process before the parallel phase, from the tasks' own wall times (start-up excluded); "
+              "the speed-up is parallel-phase steps/s (start-up included) over it "
               "(the two phases run different scenarios, so it is an estimate; `benchmarks.sweep.sweep_throughput` "
               "times the same tasks both ways).", ""]
     return lines

@@ -747,6 +747,9 @@ def render_video(
                     t_encode += d_ - c_
             finally:
                 writer.close()
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a video is meant to be shared
     finally:
         tiles.close()
     wall = time.perf_counter() - t0

@@ -130,7 +130,10 @@ class AFISMCDOReference:
     """Literal single-env transcription of AFISMC-DO (reference for tests; slow).
 
     Same discretisation and choices as :class:`AFISMCDO`; every ``Λ⁻¹`` is
-    ``inv(Λ)`` with ``Λ = inv(M)``, ψ is the 729-rule loop :func:`basis_reference`.
+    ``inv(Λ)`` with ``Λ = inv(M)``, ``M`` and ``C q̇ + G`` come from MuJoCo calls on the
+    controller's ``MjData`` (:meth:`~controllers.nominal.NominalModel.dynamics_reference`,
+    not the fitted regressor), ψ is the 729-rule loop :func:`basis_reference` and ``Ŵ`` is
+    updated literally by (60) every step (no factored terms).
     """
 
     def __init__(self, controller: AFISMCDO):
@@ -155,7 +158,7 @@ class AFISMCDOReference:
         c, p = self.c, self.p
         n, dt = c.n, c.dt
         q, qd, q_d, qd_d, qdd_d = (obs[i * n : (i + 1) * n] for i in range(5))
-        M, b = c.nominal.dynamics(q[None], qd[None])
+        M, b = c.nominal.dynamics_reference(q[None], qd[None])  # MuJoCo calls, not the regressor
         M, b = M[0], b[0]
         Lam = np.linalg.inv(M)
         f = Lam @ (-b)

@@ -40,16 +40,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from envs.puma560_env import split_observation  # re-exported: one definition of the layout
+
 __all__ = ["Controller", "ParamSpec", "split_observation"]
-
-
-def split_observation(obs: np.ndarray, n: int) -> dict[str, np.ndarray]:
-    """Views of an observation ``(..., 5 n)`` as ``q, qd, q_d, qd_d, qdd_d``, each ``(..., n)``."""
-    obs = np.asarray(obs)
-    if obs.shape[-1] != 5 * n:
-        raise ValueError(f"Observation dimension mismatch. Expected {5 * n} (5 x {n} joints), found {obs.shape[-1]}")
-    keys = ("q", "qd", "q_d", "qd_d", "qdd_d")
-    return {k: obs[..., i * n : (i + 1) * n] for i, k in enumerate(keys)}
 
 
 class ParamSpec:

@@ -94,40 +94,121 @@ def basis_reference(z: np.ndarray) -> np.ndarray:
 class FuzzyApproximator:
     """Per-joint FLS ``Ŵ_iᵀψ(Z_i)`` with adaptive law (60), batched over envs.
 
-    Weights ``W`` have shape ``(n_envs, n, 729)`` and start at 0.
+    Weights :attr:`W` have shape ``(n_envs, n, 729)`` and start at 0.
 
-    (60): ``dŴ_i/dt = Γ_i [e2_i ψ_i(Z) − 2γ Ŵ_i]`` (``Γ_i = Γ I``, per joint), explicit Euler.
+    (60): ``dŴ_i/dt = Γ_i [e2_i ψ_i(Z) − 2γ Ŵ_i]`` (``Γ_i = Γ I``, per joint), explicit Euler:
+    ``Ŵ[k + 1] = d_i Ŵ[k] + c[k] ψ[k]`` with ``d_i = 1 − 2γ Γ_i dt`` and ``c = Γ_i dt e2_i``.
+
+    Fast evaluation (exact algebra; only the rounding order differs from the literal
+    update, by ~1e-16 relative).  Every update is a decay plus a rank-1 term whose ψ is the
+    outer product of the three normalised membership vectors ``m0 ⊗ m1 ⊗ m2``.  The
+    weights are held as ``Ŵ = D V + Σ_j w_j ψ_j`` over at most ``pending`` recent steps
+    ``j`` kept in factored form (their memberships and coefficients ``w_j``), with the
+    common decay ``D = Π d`` since the last flush, so
+
+    * ``Ŵᵀψ = D (Vᵀψ) + Σ_j w_j Π_k (m_k,j · m_k)``, and ``Vᵀψ`` is two small matrix
+      products of ``V`` viewed as ``(81, 9)`` with ``m2`` and ``m0 ⊗ m1`` (ψ is never formed);
+    * an update multiplies ``D`` and the ``w_j`` by ``d`` and appends one factored term;
+    * every ``pending`` steps the terms are folded into ``V`` with one batched matrix
+      product (``(81, P) @ (P, 9)`` per joint and env).
     """
 
-    def __init__(self, gamma_rate: np.ndarray, leakage: float, dt: float, batch: int, n: int):
+    def __init__(self, gamma_rate: np.ndarray, leakage: float, dt: float, batch: int, n: int, *, pending: int = 16):
         self.Gamma = np.asarray(gamma_rate, dtype=np.float64).reshape(n)  # Γ_i, per joint
         self.gamma = float(leakage)  # γ
         self.dt = float(dt)
-        self.W = np.zeros((batch, n, N_RULES))
-        self.psi = np.zeros((batch, n, N_RULES))
+        self.batch, self.n, self.pending = int(batch), int(n), int(pending)
+        Bn = self.batch * self.n
+        self._decay = 1.0 - 2.0 * self.gamma * self.dt * self.Gamma  # d_i, (n,)
+        self._decay_r = np.tile(self._decay, self.batch)  # per (env, joint) row
+        self._gain = self.dt * self.Gamma  # Γ_i dt, (n,)
+        self._V = np.zeros((Bn, 9, 81))  # [row = (env, joint), c, 9 a + b]: ψ index 81 a + 9 b + c
+        self._D = np.ones(Bn)
+        self._hp = np.zeros((Bn, self.pending, 81))  # m0 ⊗ m1 of the pending terms
+        self._h2 = np.zeros((Bn, self.pending, 9))  # m2 of the pending terms
+        self._w = np.zeros((Bn, self.pending))
+        self._m = 0
+        self._pair = np.full((Bn, 81), 1.0 / 81.0)
+        self._m2 = np.full((Bn, 9), 1.0 / 9.0)
         self.output_ = np.zeros((batch, n))
-        self._decay = (1.0 - 2.0 * self.gamma * self.dt * self.Gamma)[None, :, None]
-        self._tmp = np.zeros((batch, n, N_RULES))
-        self._pair = np.zeros((batch, n, 9, 9))
-        self._out4 = self.output_.reshape(batch, n, 1, 1)
+
+    # -- state -------------------------------------------------------------------------
+    def _pending_sum(self) -> np.ndarray:
+        """``Σ_j w_j ψ_j`` in the layout of ``V``, ``(batch n, 9, 81)``."""
+        m = self._m
+        H = np.ascontiguousarray((self._h2[:, :m] * self._w[:, :m, None]).transpose(0, 2, 1))  # (Bn, 9, m)
+        return H @ self._hp[:, :m]
+
+    def _flush(self) -> None:
+        self._V *= self._D[:, None, None]
+        if self._m:
+            self._V += self._pending_sum()
+        self._D[:] = 1.0
+        self._w[:] = 0.0
+        self._m = 0
+
+    @property
+    def W(self) -> np.ndarray:
+        """The weights ``Ŵ`` ``(n_envs, n, 729)`` (a fresh array)."""
+        W = self._V * self._D[:, None, None]
+        if self._m:
+            W += self._pending_sum()
+        return np.ascontiguousarray(W.transpose(0, 2, 1)).reshape(self.batch, self.n, N_RULES)
+
+    @W.setter
+    def W(self, value: np.ndarray) -> None:
+        W = np.asarray(value, dtype=np.float64).reshape(self.batch * self.n, 81, 9)
+        self._V[...] = W.transpose(0, 2, 1)
+        self._D[:] = 1.0
+        self._w[:] = 0.0
+        self._m = 0
+
+    @property
+    def psi(self) -> np.ndarray:
+        """ψ(Z) of the last :meth:`output` call, ``(n_envs, n, 729)`` (a fresh array)."""
+        psi = self._pair[:, :, None] * self._m2[:, None, :]
+        return psi.reshape(self.batch, self.n, N_RULES)
 
     def reset(self, mask: np.ndarray) -> None:
-        self.W[mask] = 0.0
+        rows = np.repeat(np.asarray(mask, dtype=bool), self.n)
+        self._V[rows] = 0.0
+        self._w[rows] = 0.0
 
+    # -- the law -----------------------------------------------------------------------
     def output(self, Z: np.ndarray) -> np.ndarray:
-        """``Ŵᵀψ(Z)`` ``(n_envs, n)`` for inputs ``Z`` ``(n_envs, n, 3)``; stores ψ.
-
-        Same values as :func:`basis`, written into preallocated buffers.
-        """
-        mu = normalised_memberships(Z)  # (B, n, 3, 9)
-        B, n = Z.shape[:2]
-        np.multiply(mu[..., 0, :, None], mu[..., 1, None, :], out=self._pair)
-        np.multiply(self._pair[..., :, :, None], mu[..., 2, None, None, :], out=self.psi.reshape(B, n, 9, 9, 9))
-        np.matmul(self.W[..., None, :], self.psi[..., :, None], out=self._out4)
-        return self.output_
+        """``Ŵᵀψ(Z)`` ``(n_envs, n)`` for inputs ``Z`` ``(n_envs, n, 3)``; keeps the memberships."""
+        Bn = self.batch * self.n
+        # normalised memberships as in normalised_memberships, bit for bit, centres first
+        d2 = CENTRES[:, None] - Z.reshape(1, Bn * N_INPUTS)  # (9, Bn 3)
+        np.square(d2, out=d2)
+        d2 -= d2.min(axis=0)
+        d2 *= -1.0 / WIDTH_SQUARED
+        mu = np.exp(d2, out=d2)
+        mu /= mu.sum(axis=0)
+        mu = mu.reshape(9, Bn, N_INPUTS)
+        pair = np.ascontiguousarray((mu[:, None, :, 0] * mu[None, :, :, 1]).reshape(81, Bn).T)  # [bn, 9a+b]
+        self._pair = pair
+        self._m2 = m2 = np.ascontiguousarray(mu[:, :, 2].T)  # (Bn, 9)
+        y = np.vecdot(np.vecdot(self._V, pair[:, None, :]), m2)  # Vᵀψ, (Bn,)
+        y *= self._D
+        m = self._m
+        if m:
+            # Σ_j w_j ψ_j·ψ = Σ_j w_j (pair_j · pair)(m2_j · m2)
+            y += np.vecdot(self._w[:, :m] * np.vecdot(self._hp[:, :m], pair[:, None, :]),
+                           np.vecdot(self._h2[:, :m], m2[:, None, :]))
+        y = y.reshape(self.batch, self.n)
+        self.output_ = y
+        return y
 
     def update(self, e2: np.ndarray) -> None:
-        """One Euler step of (60) with the ψ of the last :meth:`output` call."""
-        self.W *= self._decay
-        np.multiply(self.psi, (self.dt * self.Gamma * e2)[..., None], out=self._tmp)
-        self.W += self._tmp
+        """One Euler step of (60) with the memberships of the last :meth:`output` call."""
+        m = self._m
+        self._D *= self._decay_r
+        if m:
+            self._w[:, :m] *= self._decay_r[:, None]
+        np.multiply(self._gain, e2, out=self._w[:, m].reshape(self.batch, self.n))
+        self._hp[:, m] = self._pair
+        self._h2[:, m] = self._m2
+        self._m = m + 1
+        if self._m == self.pending:
+            self._flush()

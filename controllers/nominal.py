@@ -41,6 +41,10 @@ import numpy as np
 
 __all__ = ["NominalModel"]
 
+#: Fitted regressors ``A`` by ``(n, payload_kg, inertia_scale)`` (the fit is deterministic;
+#: each instance still checks it against its own ``MjData``).
+_FIT_CACHE: dict[tuple[int, float, float], np.ndarray] = {}
+
 
 class NominalModel:
     """M(q), C(q, q̇)q̇ + G(q) and G(q) of the nominal PUMA 560, batched.
@@ -61,6 +65,10 @@ class NominalModel:
     >>> M.shape, b.shape
     ((1, 3, 3), (1, 3))
     """
+
+    #: up to this batch size the MuJoCo calls (about 5 us per env) beat the regressor
+    #: (about 12 us whatever the batch, measured); above it the regressor is used
+    MUJOCO_BATCH_MAX = 2
 
     def __init__(self, active_joints: int = 3, *, payload_kg: float = 0.0, inertia_scale: float = 1.0):
         from envs.model import load_model, model_xml
@@ -89,6 +97,7 @@ class NominalModel:
         self.n = m.nv
         self.payload_kg = payload_kg
         self.inertia_scale = inertia_scale
+        self.regressor_error = float("nan")
         self.data = mujoco.MjData(m)
         self._M = np.zeros((self.n, self.n))
         self._b = np.zeros(self.n)
@@ -96,13 +105,29 @@ class NominalModel:
 
     # -- exact trigonometric regressor (3 joints) -----------------------------------------
     def _features(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """``φ(q) ⊗ x ⊗ x`` with ``x = [1, q̇]``, ``(batch, F (n + 1)²)``."""
+        """``φ(q) ⊗ x ⊗ x`` with ``x = [1, q̇]``, ``(batch, F (n + 1)²)`` (used for the fit)."""
         phi = np.sin(q @ self._freq + self._phase)  # (batch, F): cos via the +π/2 phase, [0] = 1
-        x = np.empty((q.shape[0], self.n + 1))
-        x[:, 0] = 1.0
-        x[:, 1:] = qd
+        x = np.concatenate([np.ones((q.shape[0], 1)), qd], axis=1)
         xx = x[:, :, None] * x[:, None, :]
         return (phi[:, :, None] * xx.reshape(q.shape[0], 1, -1)).reshape(q.shape[0], -1)
+
+    def fast(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``M(q)`` and ``C q̇ + G`` as fresh arrays, by the regressor (``regressor`` must exist).
+
+        ``q``, ``qd``: float64 ``(batch, 3)``; no validation (the controllers' hot path).
+        Equals ``(φ(q) ⊗ x ⊗ x) A`` of the module docstring, contracted as
+        ``x ⊗ x · (φ(q) A)``.
+        """
+        batch = q.shape[0]
+        ones = self._ones.get(batch)
+        if ones is None:
+            ones = self._ones[batch] = np.ones((batch, 1))
+        x = np.concatenate((ones, qd), axis=1)
+        T = (np.sin(q @ self._freq + self._phase) @ self._A1).reshape(batch, self._nxx, self._ny)
+        xx = (x[:, :, None] * x[:, None, :]).reshape(batch, 1, self._nxx)
+        Y = (xx @ T).reshape(batch, self._ny)
+        n = self.n
+        return Y[:, : n * n].reshape(batch, n, n), Y[:, n * n :]
 
     def _identify(self) -> np.ndarray | None:
         """Fit ``A`` (see the module docstring) on this model; None if it is not exact."""
@@ -119,6 +144,7 @@ class NominalModel:
         # monomials of m(q̇): 1 and q̇_j q̇_k (j <= k), as entries of x ⊗ x, x = [1, q̇]
         mono = [0] + [(j + 1) * nx + (k + 1) for j in range(n) for k in range(j, n)]
         cols = np.array([f * nx * nx + m for f in range(F) for m in mono])
+        self._nxx, self._ny, self._ones = nx * nx, n * n + n, {}
         rng = np.random.default_rng(20240560)
 
         def sample(count):
@@ -127,25 +153,28 @@ class NominalModel:
             M, b = self.dynamics_reference(q, qd)
             return q, qd, np.concatenate([M.reshape(count, n * n), b], axis=1)
 
-        q, qd, Y = sample(4 * len(cols))
-        X = self._features(q, qd)[:, cols]
-        # normal equations (the features are well conditioned on random samples; the fit
-        # is checked below, so an inexact solve cannot go unnoticed)
-        A = np.zeros((F * nx * nx, Y.shape[1]))
-        A[cols] = np.linalg.solve(X.T @ X, X.T @ Y)
-        q, qd, Y = sample(200)
+        key = (n, self.payload_kg, self.inertia_scale)
+        A = _FIT_CACHE.get(key)
+        if A is None:
+            q, qd, Y = sample(4 * len(cols))
+            X = self._features(q, qd)[:, cols]
+            # normal equations (the features are well conditioned on random samples; the
+            # fit is checked below on this instance's own MjData, so an inexact solve
+            # cannot go unnoticed)
+            A = np.zeros((F * nx * nx, Y.shape[1]))
+            G = X.T @ X
+            Ac = np.linalg.solve(G, X.T @ Y)
+            Ac += np.linalg.solve(G, X.T @ (Y - X @ Ac))  # one step of iterative refinement
+            A[cols] = Ac
+            A.flags.writeable = False
+            _FIT_CACHE[key] = A
+        q, qd, Y = sample(100)
         err = np.abs(self._features(q, qd) @ A - Y).max()
         self.regressor_error = float(err / np.abs(Y).max())
         if not self.regressor_error <= 1e-10:
             return None
+        self._A1 = A.reshape(F, nx * nx * self._ny)
         return A
-
-    def _dynamics_regressor(self, q, qd, M_out, bias_out):
-        n = self.n
-        Y = self._features(q, qd) @ self.regressor
-        M_out[...] = Y[:, : n * n].reshape(-1, n, n)
-        bias_out[...] = Y[:, n * n :]
-        return M_out, bias_out
 
     def _one(self, q: np.ndarray, qd: np.ndarray) -> None:
         m, d = self.model, self.data
@@ -162,19 +191,23 @@ class NominalModel:
         """``M(q)`` ``(batch, n, n)`` and ``C(q, q̇)q̇ + G(q)`` ``(batch, n)``.
 
         ``q``, ``qd``: ``(batch, n)`` (rad, rad/s).  ``M_out``/``bias_out`` are filled
-        in place when given.  Uses the exact regressor when it was identified, else
-        :meth:`dynamics_reference`.
+        in place when given.  Uses the exact regressor when it was identified and the
+        batch is larger than :attr:`MUJOCO_BATCH_MAX` (where it is cheaper), else
+        :meth:`dynamics_reference`; the two agree to about 1e-14 relative.
         """
-        if self.regressor is None:
-            return self.dynamics_reference(q, qd, M_out, bias_out)
         q = np.asarray(q, dtype=np.float64)
         qd = np.asarray(qd, dtype=np.float64)
         batch = q.shape[0]
+        if self.regressor is None or batch <= self.MUJOCO_BATCH_MAX:
+            return self.dynamics_reference(q, qd, M_out, bias_out)
         if M_out is None:
             M_out = np.empty((batch, self.n, self.n))
         if bias_out is None:
             bias_out = np.empty((batch, self.n))
-        return self._dynamics_regressor(q, qd, M_out, bias_out)
+        M, b = self.fast(q, qd)
+        M_out[...] = M
+        bias_out[...] = b
+        return M_out, bias_out
 
     def dynamics_reference(self, q, qd, M_out=None, bias_out=None):
         """As :meth:`dynamics`, by MuJoCo calls on the own ``MjData``, one env at a time."""

@@ -191,6 +191,7 @@ def _make_callback_class():
                      "mean_rmse": {k: v["mean_rmse"] for k, v in results.items()},
                      "diverged": {k: v["diverged"] for k, v in results.items()}}
             self.curve.append(point)
+            self.last_results = results
             for k, v in results.items():
                 self.logger.record(f"eval/{k}/mean_rmse", v["mean_rmse"])
             train_wall = max(wall - self.eval_time, 1e-9)
@@ -331,7 +332,7 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
                        "gamma": float(reward.get("gamma", gamma))},
             "timesteps": max(steps, 1), "timesteps_requested": timesteps,
             "env_steps": max(steps, 1) * core_cfg["hold_steps"], "seed": seed,
-            "wall_time_s": wall, "train_wall_time_s": train_wall, "eval_wall_time_s": eval_time,
+            "wall_time_s": wall, "cpu_time_s": time.process_time() - cpu0, "train_wall_time_s": train_wall, "eval_wall_time_s": eval_time,
             "steps_per_s": steps / train_wall,
             "hyperparameters": hyper_record, "hyperparams_file": str(hyperparams_path or f"benchmarks/hyperparams/{algo}.yml"),
             "scenario_distribution": envs.ScenarioSampler(distribution).distribution,
@@ -346,6 +347,7 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
         return meta
 
     t0 = time.perf_counter()
+    cpu0 = time.process_time()  # this process's CPU time: the cost on a shared machine
     Eval = _make_callback_class()
     eval_cb = Eval(eval_freq=eval_freq, eval_duration=eval_duration, make_policy=make_policy, package=package, t0=t0,
                    max_wall_s=max_wall_s)
@@ -360,7 +362,7 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
     if not eval_cb.curve or eval_cb.curve[-1]["timesteps"] != model.num_timesteps:
         results = eval_cb.evaluate()
     else:
-        results = evaluate_paper_scenarios(make_policy(), duration=eval_duration)
+        results = eval_cb.last_results
     wall = time.perf_counter() - t0
     base_results = {}
     for b in baselines:

@@ -43,8 +43,9 @@ def test_records_match_the_env_info():
         np.testing.assert_array_equal(res.applied_torque[k], info["applied_torque"])
         np.testing.assert_array_equal(res.fault_active[k], info["fault_active"])
         np.testing.assert_array_equal(res.q[k], obs[:3])
-    # row k is the state at t[k] = (k + 1) dt: the onset 0.1 s is row 99
-    assert res.fault_active[98].tolist() == [False, False, False] and res.fault_active[99].tolist() == [False, True, False]
+    # row k is the state at t[k] = (k + 1) dt: the gain fault (onset 0.1 s) turns on within one period of 0.1 s
+    first = int(np.argmax(res.fault_active[:, 1]))
+    assert abs(res.t[first] - 0.1) <= 1e-3 + 1e-12 and not res.fault_active[first - 1].any()
     assert res.fault_active[-1].tolist() == [True, True, False]
     assert set(ctrl.SIGNALS) <= set(res.signals)
     assert res.policy_name == "afismc_do" and res.env_id == "Puma560-v0" and res.seed == 3

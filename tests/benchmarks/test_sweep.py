@@ -31,7 +31,7 @@ def _deterministic(rows):
 
 @pytest.fixture(scope="module")
 def reference_sweep(tmp_path_factory):
-    """The 4-scenario sweep run sequentially in this process (workers=1): the reference rows."""
+    """The 4-scenario sweep run sequentially (workers=1, one worker process): the reference rows."""
     out = tmp_path_factory.mktemp("sweep_ref")
     summary = run_sweep(POLICIES, N, out=out, duration=DURATION, seed=SEED, workers=1, progress=False)
     return out, read_results(out / "results.csv"), summary
@@ -196,7 +196,7 @@ def test_local_pool_resumes_after_an_interruption(tmp_path, reference_sweep):
     keys = list(map(_key, rows))
     assert len(keys) == len(set(keys)) == N * len(POLICIES)
     assert path.read_text().endswith("\n") and len(path.read_text().splitlines()) == 1 + len(rows)
-    # The pool (2 processes, resumed) gives bit-identical metrics to the in-process sweep.
+    # Two processes, interrupted and resumed, give bit-identical metrics to one process.
     assert _deterministic(rows) == _deterministic(ref_rows)
     third = run_sweep(POLICIES, N, out=out, duration=DURATION, seed=SEED, workers=2, progress=False, report=False)
     assert third["n_new"] == 0 and len(read_results(path)) == len(rows)
@@ -279,7 +279,8 @@ def test_rerun_command_reproduces_the_scenario(reference_sweep):
 
     env = gym.make(opts["--env"], duration=float(opts["--duration"]), **kwargs)
     res = evaluate(load_policy(opts["--policy"], env), env, seed=int(opts["--seed"]), record=False)
-    assert rmse(res.e).tolist() == [row[f"rmse_{j + 1}"] for j in range(3)]
+    # (to the last bits only where this process's BLAS thread count is the workers' one)
+    np.testing.assert_allclose(rmse(res.e), [row[f"rmse_{j + 1}"] for j in range(3)], rtol=1e-12, atol=0)
 
 
 def test_a_real_interruption_loses_only_the_runs_in_flight(tmp_path):

@@ -29,7 +29,22 @@ def test_nominal_matches_mj_forward():
         mujoco.mj_fullM(m, d, Mf)
         np.testing.assert_allclose(M[i], Mf, rtol=0, atol=1e-12)
         np.testing.assert_allclose(b[i], d.qfrc_bias, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(nom.gravity(q)[0], nom.bias(q[:1], np.zeros((1, 3)))[0])
+    np.testing.assert_allclose(nom.gravity(q)[0], nom.bias(q[:1], np.zeros((1, 3)))[0], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("kw", [{}, {"payload_kg": 2.0}, {"inertia_scale": 1.1}])
+def test_nominal_regressor_equals_mujoco_calls(kw):
+    # The fitted trigonometric regressor (fast path) against mj_fullM / mj_rne on the same
+    # (possibly modified) model, at states it was not fitted on, including q1 != 0.
+    nom = NominalModel(3, **kw)
+    assert nom.regressor is not None and nom.regressor_error < 1e-12
+    rng = np.random.default_rng(99)
+    q, qd = rng.uniform(-4, 4, size=(50, 3)), rng.uniform(-5, 5, size=(50, 3))
+    M, b = nom.dynamics(q, qd)
+    M_ref, b_ref = nom.dynamics_reference(q, qd)
+    np.testing.assert_allclose(M, M_ref, rtol=1e-12, atol=1e-12 * np.abs(M_ref).max())
+    np.testing.assert_allclose(b, b_ref, rtol=1e-12, atol=1e-12 * np.abs(b_ref).max())
+    assert NominalModel(6).regressor is None  # 6 joints: MuJoCo calls only
 
 
 def test_nominal_model_errors():
@@ -88,7 +103,7 @@ def test_memberships_are_the_papers():
 def test_fls_one_step_of_60():
     rng = np.random.default_rng(0)
     fls = fuzzy.FuzzyApproximator(np.array([2.0, 2.0, 2.0]), 1.0, 1e-3, batch=2, n=3)
-    fls.W[...] = rng.normal(size=fls.W.shape)
+    fls.W = rng.normal(size=fls.W.shape)
     W0 = fls.W.copy()
     Z = rng.normal(size=(2, 3, 3))
     out = fls.output(Z)
@@ -99,6 +114,28 @@ def test_fls_one_step_of_60():
     # (60): dŴ_i/dt = Γ_i [e2_i ψ_i − 2γ Ŵ_i], Γ = 2, γ = 1, explicit Euler dt = 1e-3
     expected = W0 + 1e-3 * 2.0 * (e2[..., None] * psi - 2 * 1.0 * W0)
     np.testing.assert_allclose(fls.W, expected, rtol=1e-12, atol=1e-15)
+
+
+def test_fls_many_steps_equal_literal_60():
+    # 40 steps (two flushes of the 16 factored terms plus 8 pending) and a reset of env 1,
+    # against W <- W + dt Γ (e2 ψ − 2γ W) with the literal ψ of (11).
+    rng = np.random.default_rng(4)
+    Gamma = np.array([2.0, 1.5, 3.0])
+    fls = fuzzy.FuzzyApproximator(Gamma, 1.0, 1e-3, batch=2, n=3)
+    W = np.zeros((2, 3, 729))
+    for k in range(40):
+        if k == 25:
+            fls.reset(np.array([False, True]))
+            W[1] = 0.0
+        Z = rng.normal(scale=2.0, size=(2, 3, 3))
+        psi = np.stack([[fuzzy.basis_reference(Z[b, i]) for i in range(3)] for b in range(2)])
+        out = fls.output(Z)
+        np.testing.assert_allclose(out, np.einsum("bnr,bnr->bn", W, psi), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(fls.psi, psi, rtol=1e-12, atol=1e-300)
+        e2 = rng.normal(size=(2, 3))
+        fls.update(e2)
+        W = W + 1e-3 * Gamma[:, None] * (e2[..., None] * psi - 2 * 1.0 * W)
+        np.testing.assert_allclose(fls.W, W, rtol=1e-12, atol=1e-15)
 
 
 # -- disturbance observer (34), (39), (40) ---------------------------------------------------

@@ -97,13 +97,15 @@ def test_afismc_do_fast_equals_plain_reference():
     c = make("afismc_do")
     ref = AFISMCDOReference(make("afismc_do"))
     rng = np.random.default_rng(3)
+    # 60 steps: more than the FLS's 16 factored terms, so V, the pending terms and the
+    # flush are all exercised; the nominal model is the regressor here, MuJoCo in ref.
     for k in range(60):
         obs = random_obs(rng)
         u, _ = c.predict(obs)
         u_ref = ref.step(obs)
-        np.testing.assert_allclose(u, u_ref, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(u, u_ref, rtol=1e-12, atol=1e-11)
         for key in ("sigma", "disturbance_estimate", "fls_output", "u0", "us", "k_s"):
-            np.testing.assert_allclose(c.signals[key][0], ref.last[key], rtol=1e-9, atol=1e-9, err_msg=key)
+            np.testing.assert_allclose(c.signals[key][0], ref.last[key], rtol=1e-12, atol=1e-11, err_msg=key)
 
 
 @pytest.mark.parametrize("name", NAMES)

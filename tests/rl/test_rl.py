@@ -41,7 +41,7 @@ SMALL = {
         "env_kwargs": {"duration": 1.0},
         "env_wrapper": [
             {"envs.RandomScenarioWrapper": {"distribution": {"onset_range": [0.1, 0.5]}}},
-            {"benchmarks.rl.envs.RLControlWrapper": {"hold_steps": 10, "action_scale": [100.0, 300.0, 100.0],
+            {"benchmarks.rl.envs.RLControlWrapper": {"hold_steps": 4, "action_scale": [100.0, 300.0, 100.0],
                                                      "error_scale": 0.05}},
         ],
         "residual_overrides": {
@@ -86,12 +86,12 @@ def test_train_500_steps_end_to_end(trained):
     assert trained["zip"].is_file() and trained["zip"].with_suffix(".json").is_file()
     on_disk = json.loads(trained["zip"].with_suffix(".json").read_text())
     assert on_disk["zip_sha256"] == rl_policy.sha256_file(trained["zip"])
-    assert meta["timesteps"] == 500 and meta["env_steps"] == 5000
+    assert meta["timesteps"] == 500 and meta["env_steps"] == 2000
     assert meta["residual"] is True and meta["base"] == "pid"
-    assert math.isclose(meta["control_period"], 0.01)
+    assert math.isclose(meta["control_period"], 0.004)
     # the gradient updates happened (learning_starts 100 < 500): the actor is no longer zero
     last = trained["model"].policy.actor.mu[-2]
-    assert float(last.weight.abs().sum()) > 0
+    assert float(last.weight.detach().abs().sum()) > 0
     # evaluation callback at 250 and 500 steps, on both paper scenarios
     assert [p["timesteps"] for p in meta["training_curve"]] == [250, 500]
     assert set(meta["evaluation"]["scenarios"]) == {"Puma560-v0", "Puma560Fault-v0"}
@@ -118,11 +118,11 @@ def test_reload_predicts_identically(trained):
 def test_same_seed_same_training(trained, tmp_path):
     hp = tmp_path / "td3.yml"
     small = copy.deepcopy(SMALL)
-    small["Puma560Fault-v0"]["n_timesteps"] = 200
+    small["Puma560Fault-v0"]["n_timesteps"] = 150
     hp.write_text(yaml.safe_dump(small))
     runs = []
     for k in range(2):
-        _, model = train("td3", "Puma560Fault-v0", residual="pid", timesteps=200, seed=1, out=tmp_path / f"p{k}",
+        _, model = train("td3", "Puma560Fault-v0", residual="pid", timesteps=150, seed=1, out=tmp_path / f"p{k}",
                          log_dir=tmp_path / f"log{k}", eval_freq=0, eval_duration=0.05, checkpoint_freq=0,
                          baselines=(), hyperparams_path=hp, tensorboard=False, return_model=True)
         runs.append(model)
@@ -302,3 +302,29 @@ def test_rl_policy_and_controller_through_same_evaluate(trained):
     np.testing.assert_array_equal(r_pol.t, r_c.t)  # same time grid
     # the evaluation loop and the training callback's loop agree on the policy's torques
     np.testing.assert_array_equal(r_pol.tau, _rollout(load_rl_policy(trained["zip"]), duration=0.2))
+
+
+def test_training_curve_figure(trained, tmp_path):
+    from benchmarks.rl.curves import curve_table, plot_training_curves
+
+    table = curve_table(trained["meta"])
+    assert table["Puma560Fault-v0"][0] == [250, 500]
+    assert table["Puma560Fault-v0"][1] == [p["mean_rmse"]["Puma560Fault-v0"] for p in trained["meta"]["training_curve"]]
+    out = plot_training_curves([trained["zip"].with_suffix(".json")], tmp_path / "curve.png")
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="at least one"):
+        plot_training_curves([], tmp_path / "x.png")
+
+
+def test_callback_rmse_equals_benchmark_metric():
+    """The training callback's RMSE is benchmarks.metrics.rmse of benchmarks.evaluate's error."""
+    evaluate = pytest.importorskip("benchmarks.evaluate").evaluate
+    from benchmarks.metrics import rmse
+    from benchmarks.rl.train import rollout_rmse
+
+    env = gym.make("Puma560Fault-v0", duration=0.3)
+    ref = rmse(evaluate(controllers.make_controller("pid", env), env, seed=0).e)
+    ours = rollout_rmse(controllers.make_controller("pid", None, active_joints=3, control_dt=1e-3),
+                        "Puma560Fault-v0", duration=0.3)
+    np.testing.assert_allclose(ours["rmse"], ref, rtol=1e-12)
+    assert ours["steps"] == 300 and not ours["diverged"]
