@@ -23,6 +23,7 @@ SUBCOMMANDS = {
     "video": "benchmarks.video",
     "sweep": "benchmarks.sweep",
     "perf": "benchmarks.perf",
+    "sensitivity": "benchmarks.sensitivity",
 }
 
 
