@@ -22,7 +22,8 @@ Row ``k`` of every array describes control interval ``k`` = ``[t[k] - dt, t[k])`
   ``info["commanded_torque"]``), ``applied_torque``, ``fault_torque``,
   ``friction_torque``, ``disturbance_torque`` are held over the interval (means over the
   physics sub-steps, as the env reports them), and ``fault_profile``/``fault_active``
-  are gamma(t) of (4) at ``t[k]``;
+  are gamma(t) of (4) at the start of the interval, ``t[k] - dt`` (when the env evaluated
+  the fault torques of the step);
 * ``signals[name][k]`` is the policy's internal signal computed by the ``predict`` call
   that produced ``tau[k]``, i.e. at the *start* of the interval, from the state
   ``q_start[k]`` (= ``q_initial`` for ``k = 0`` and ``q[k - 1]`` afterwards).
@@ -68,7 +69,7 @@ class EpisodeResult:
         What the plant received, N m (``info`` of :class:`envs.Puma560Env`); None when
         ``record=False``.
     fault_profile : ndarray, shape (T, n)
-        gamma(t) of (4) per joint (0 where no fault is active).
+        gamma(t) of (4) per joint at the start of each interval (0 where no fault is active).
     fault_active : ndarray of bool, shape (T, n)
     signals : dict of str to ndarray (T, n)
         The policy's internal signals (its ``signals`` attribute, see

@@ -228,7 +228,7 @@ def draw_all(folder: str | Path, *, rows: list[dict], traces: dict, params: str,
 
     # Mechanism
     if mechanism and mechanism.get("rows"):
-        rs = sorted(mechanism["rows"], key=lambda r: r["effectiveness"])
+        rs = sorted([r for r in mechanism["rows"] if not r.get("variant")], key=lambda r: r["effectiveness"])
         g = [r["effectiveness"] for r in rs]
         e2 = [r["rmse_after_onset"][1] if r["rmse_after_onset"] else np.nan for r in rs]
         fig, ax = plt.subplots(figsize=(7, 4))
@@ -244,7 +244,12 @@ def draw_all(folder: str | Path, *, rows: list[dict], traces: dict, params: str,
         ax.set_title(f"Gain fault on actuator 2 from {mechanism['onset_s']:g} s, {LABEL.get(mechanism['policy'])} (params = {params})", fontsize=9)
         h1, l1 = ax.get_legend_handles_labels()
         h2, l2 = ax2.get_legend_handles_labels()
-        ax.legend(h1 + h2, l1 + l2, fontsize=8)
+        for r in mechanism["rows"]:
+            if r.get("variant") and r["rmse_after_onset"]:
+                h1.append(ax.semilogy([r["effectiveness"]], [r["rmse_after_onset"][1]], "*", ms=12, color="tab:green")[0])
+                l1.append(f"g = {r['effectiveness']:g} with {r['variant']} (pole {r['do_pole_per_s']:.3g} 1/s)"
+                          + (" — diverged" if r["diverged"] else ""))
+        ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="center left")
         fig.tight_layout()
         out("fig_mechanism_gain_fault.png", fig)
     return written

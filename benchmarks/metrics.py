@@ -147,12 +147,15 @@ def recovery_time(t: Any, e: Any, onset: float, band: Any, *, end: float | None 
     return out
 
 
-def detect_fault_onsets(t: Any, fault_active: Any) -> list[dict[str, Any]]:
+def detect_fault_onsets(t: Any, fault_active: Any, *, dt: float | None = None) -> list[dict[str, Any]]:
     """Onsets read from ``fault_active`` ``(T, n)``: ``[{"onset_s", "joints"}]``, sorted.
 
-    A joint's onset is the time of the first sample where it turns active (after being
-    inactive, or at the first sample): an abrupt fault of onset 20 s (gamma(t) > 0 for
+    Row ``k`` of ``fault_active`` describes control interval ``k``, ``[t[k] - dt, t[k])``,
+    with gamma(t) evaluated at its start (``info["fault_active"]`` of the env).  A joint's
+    onset is the start ``t[k] - dt`` of the first interval where it turns active (after
+    being inactive, or in the first interval): an abrupt fault of onset 20 s (gamma > 0 for
     t >= 20) is reported at 20 s.  Joints turning on at the same time form one onset.
+    ``dt`` defaults to ``t[1] - t[0]``.
     """
     t = np.asarray(t, dtype=np.float64)
     act = np.asarray(fault_active, dtype=bool)
@@ -160,11 +163,13 @@ def detect_fault_onsets(t: Any, fault_active: Any) -> list[dict[str, Any]]:
         act = act[:, None]
     if act.shape[0] == 0:
         return []
+    if dt is None:
+        dt = float(t[1] - t[0]) if t.size > 1 else float(t[0])
     prev = np.vstack([np.zeros((1, act.shape[1]), dtype=bool), act[:-1]])
     rising = act & ~prev
     events: dict[float, list[int]] = {}
     for k, j in zip(*np.nonzero(rising)):
-        onset = round(float(t[k]), 9)
+        onset = round(float(t[k]) - dt, 9)
         events.setdefault(onset, []).append(int(j) + 1)
     return [{"onset_s": o, "joints": sorted(set(js))} for o, js in sorted(events.items())]
 
@@ -193,7 +198,7 @@ def episode_metrics(result: Any, *, fault_onsets: list[float] | None = None) -> 
     """
     t, e, tau = result.t, result.e, result.tau
     if fault_onsets is None:
-        events = detect_fault_onsets(t, result.fault_active)
+        events = detect_fault_onsets(t, result.fault_active, dt=result.control_dt)
     else:
         events = [{"onset_s": float(o), "joints": None} for o in sorted(fault_onsets)]
     out: dict[str, Any] = {

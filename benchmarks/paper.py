@@ -55,7 +55,7 @@ TRACE_SIGNALS = ("disturbance_estimate", "fls_output", "k_s", "rho_hat")
 SWEEP_EFFECTIVENESS = (1.0, 0.5, 0.3, 0.15)
 ROW_FIELDS = ["scenario", "env_id", "policy", "params", "seed", "duration_s", "rmse", "rmse_mean", "rmse_max",
               "max_abs_error", "rms_torque", "chattering", "faults", "diverged", "diverged_at_s", "steps", "wall_s",
-              "do_error_rms", "parameters"]
+              "do_error_rms", "do_true_rms", "parameters"]
 
 
 def _paper_data() -> dict[str, Any]:
@@ -126,6 +126,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         **{k: m[k] for k in ("rmse", "rmse_mean", "rmse_max", "max_abs_error", "rms_torque", "chattering", "faults",
                              "diverged", "diverged_at_s", "steps", "wall_s")},
         "do_error_rms": None,
+        "do_true_rms": None,
         "parameters": _jsonable_params(policy),
     }
     trace = None
@@ -181,6 +182,14 @@ def _run_jobs(jobs: list[dict[str, Any]], *, workers: int, progress: bool) -> li
     return results  # type: ignore[return-value]
 
 
+def load_k_o(policy: str, params: str) -> list:
+    """The observer gain ``K_o`` of ``policy`` in parameter set ``params`` (as a nested list)."""
+    import controllers
+
+    c = controllers.make_controller(policy, None, params=params, active_joints=3, control_dt=1e-3)
+    return np.asarray(c.params["K_o"]).tolist()
+
+
 def gain_fault_sweep(*, params: str, duration: float, seed: int, workers: int, progress: bool,
                      effectiveness=SWEEP_EFFECTIVENESS, policy: str = "afismc_do") -> dict[str, Any]:
     """Evidence run for the gain-fault mechanism: AFISMC-DO under a loss of effectiveness of
@@ -190,23 +199,35 @@ def gain_fault_sweep(*, params: str, duration: float, seed: int, workers: int, p
     ``−Λ⁻¹Δ̂`` (59), so ``dΔ̂/dt = K_o(Δ − Δ̂)`` becomes ``dΔ̂/dt ≈ −g K_o Δ̂ + ...``: the
     observer's effective pole is ``g λ(K_o)`` instead of ``λ(K_o)``.  The sweep reports, per
     ``g``, that pole and the measured joint-2 RMSE after the onset, the max error and
-    divergence.
+    divergence.  A last run repeats the smallest ``g`` with ``K_o / g`` (the effective pole
+    restored): if the slow observer is the mechanism, that run stays stable.
     """
     onset = round(0.75 * duration, 6)
-    jobs = []
+    base = {"env_id": SCENARIOS["normal"], "policy": policy, "params": params, "seed": seed, "duration": duration,
+            "trace": False, "fault_onsets": [onset]}
+    jobs, cases = [], []
     for g in effectiveness:
         faults = [] if g >= 1.0 else [{"type": "gain", "joint": 2, "value": float(g), "onset": onset}]
-        jobs.append({"scenario": f"gain2_{g:g}", "env_id": SCENARIOS["normal"], "env_kwargs": {"faults": faults},
-                     "policy": policy, "params": params, "seed": seed, "duration": duration, "trace": False,
-                     "fault_onsets": [onset]})
+        jobs.append({**base, "scenario": f"gain2_{g:g}", "env_kwargs": {"faults": faults}})
+        cases.append((float(g), None))
+    # Counter-test of the mechanism: the smallest g with K_o divided by g, i.e. the
+    # effective DO pole g K_o restored to its fault-free value.
+    g_min = float(min(effectiveness))
+    if g_min < 1.0:
+        probe = load_k_o(policy, params)
+        jobs.append({**base, "scenario": f"gain2_{g_min:g}_Ko_over_g",
+                     "env_kwargs": {"faults": [{"type": "gain", "joint": 2, "value": g_min, "onset": onset}]},
+                     "overrides": {"K_o": (np.asarray(probe) / g_min).tolist()}})
+        cases.append((g_min, "K_o / g"))
     out = _run_jobs(jobs, workers=workers, progress=progress)
     rows = []
-    for g, res in zip(effectiveness, out):
+    for (g, variant), res in zip(cases, out):
         r = res["row"]
-        K_o = np.asarray(r["parameters"].get("K_o", [[np.nan]]), dtype=float)
-        k_min = float(np.linalg.eigvalsh(np.atleast_2d(K_o)).min()) if K_o.ndim == 2 else float(np.min(K_o))
+        K_o = np.atleast_2d(np.asarray(r["parameters"]["K_o"], dtype=float))
+        k_min = float(np.linalg.eigvalsh(K_o).min())
         after = r["faults"][0]["rmse_after"] if r["faults"] else None
-        rows.append({"effectiveness": float(g), "do_pole_per_s": g * k_min, "do_time_constant_s": 1.0 / (g * k_min),
+        rows.append({"effectiveness": g, "variant": variant, "K_o_min": k_min, "do_pole_per_s": g * k_min,
+                     "do_time_constant_s": 1.0 / (g * k_min),
                      "rmse_after_onset": after, "rmse": r["rmse"], "max_abs_error": r["max_abs_error"],
                      "diverged": r["diverged"], "diverged_at_s": r["diverged_at_s"],
                      "do_error_rms": r["do_error_rms"]})
@@ -302,6 +323,7 @@ def run_paper(
         ``parameters`` (the values used).
     """
     import controllers
+    import envs
 
     from . import io
     from .policies import available_policies, rl_policy_names
@@ -340,8 +362,15 @@ def run_paper(
     jobs = []
     controller_policies = [p for p in policies if p in controllers.available()]
     rl_policies = [p for p in policies if p not in controllers.available()]
+    tuned_names = set(json.loads(controllers.TUNED_PARAMS_PATH.read_text())) if "tuned" in active_sets else set()
+    missing = [p for p in controller_policies if p not in tuned_names]
+    if "tuned" in active_sets and missing:
+        notes.append(f"params='tuned': {controllers.TUNED_PARAMS_PATH.name} has no entry for {missing}; "
+                     "those rows are paper-only.")
     for ps in active_sets:
         for pol in controller_policies:
+            if ps == "tuned" and pol not in tuned_names:
+                continue
             for scen, env_id in SCENARIOS.items():
                 jobs.append({"scenario": scen, "env_id": env_id, "env_kwargs": {}, "policy": pol, "params": ps,
                              "seed": seed, "duration": duration, "trace": pol in FIGURE_POLICIES,
@@ -369,7 +398,8 @@ def run_paper(
 
     if mechanism and "nftsmc" in controller_policies:
         mech["nftsmc_rho_hat0"] = {ps: rho_hat0_sweep(params=ps, duration=duration, seed=seed, workers=workers,
-                                                      progress=progress, base_rows=rows) for ps in active_sets}
+                                                      progress=progress, base_rows=rows)
+                                   for ps in active_sets if any(r["policy"] == "nftsmc" and r["params"] == ps for r in rows)}
 
     meta = {
         "command": "puma560 paper",
@@ -386,7 +416,7 @@ def run_paper(
         "workers": workers,
         "wall_s_runs": float(sum(r["wall_s"] for r in rows)),
         "wall_s_total": None,
-        "env_kwargs": {k: __import__("envs").ENV_IDS[v] for k, v in SCENARIOS.items()},
+        "env_kwargs": {k: envs.ENV_IDS[v] for k, v in SCENARIOS.items()},
     }
     import gymnasium as gym
 
@@ -406,7 +436,8 @@ def run_paper(
     meta["wall_s_total"] = float(time.perf_counter() - t_start)
 
     io.atomic_write_json(out / "metrics.json", rows)
-    io.atomic_write_csv(out / "metrics.csv", rows, fieldnames=ROW_FIELDS + [k for k in rows[0] if k not in ROW_FIELDS])
+    extra_fields = [k for r in rows for k in r if k not in ROW_FIELDS]
+    io.atomic_write_csv(out / "metrics.csv", rows, fieldnames=ROW_FIELDS + list(dict.fromkeys(extra_fields)))
     io.atomic_write_json(out / "mechanism.json", mech)
     io.atomic_write_json(out / "run.json", meta)
     write_report(out)

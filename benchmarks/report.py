@@ -307,23 +307,35 @@ def render_report(rows: list[dict], meta: dict, mechanism: dict, paper_data: dic
                      "so the DO (34) obeys dΔ̂/dt ≈ −g K_o Δ̂ + …: its effective pole is g·λ(K_o). "
                      f"Figure: [figures/{ps}/fig_mechanism_gain_fault.png](figures/{ps}/fig_mechanism_gain_fault.png).")
             L.append("")
-            L.append("| g | DO pole g·λmin(K_o) (1/s) | DO time constant (s) | joint-2 RMSE after onset (rad) | max abs error (rad) | diverged |")
-            L.append("|---|---|---|---|---|---|")
+            L.append("| g | λmin(K_o) (1/s) | DO pole g·λmin(K_o) (1/s) | DO time constant (s) | joint-2 RMSE after onset (rad) | max abs error (rad) | diverged |")
+            L.append("|---|---|---|---|---|---|---|")
             for r in mech["rows"]:
                 after = r["rmse_after_onset"][1] if r["rmse_after_onset"] else None
-                L.append(f"| {fmt(r['effectiveness'])} | {fmt(r['do_pole_per_s'], 3)} | {fmt(r['do_time_constant_s'], 3)} | "
+                L.append(f"| {fmt(r['effectiveness'])} | {fmt(r['K_o_min'], 3)}{' (K_o / g)' if r.get('variant') else ''} | "
+                         f"{fmt(r['do_pole_per_s'], 3)} | {fmt(r['do_time_constant_s'], 3)} | "
                          f"{fmt(after)} | {', '.join(fmt(x, 3) for x in r['max_abs_error'])} | {fmt(r['diverged'])}"
                          + (f" at {fmt(r['diverged_at_s'])} s" if r["diverged"] else "") + " |")
-            worst_ok = [r for r in mech["rows"] if not r["diverged"]]
-            if mech["rows"]:
-                rs = sorted(mech["rows"], key=lambda r: -r["effectiveness"])
+            plain = [r for r in mech["rows"] if not r.get("variant")]
+            worst_ok = [r for r in plain if not r["diverged"]]
+            if plain:
+                rs = sorted(plain, key=lambda r: -r["effectiveness"])
                 e_first = rs[0]["rmse_after_onset"][1] if rs[0]["rmse_after_onset"] else None
                 e_last = rs[-1]["rmse_after_onset"][1] if rs[-1]["rmse_after_onset"] else None
                 if e_first and e_last:
                     L.append("")
                     L.append(f"From g = {fmt(rs[0]['effectiveness'])} to g = {fmt(rs[-1]['effectiveness'])} the DO pole falls "
                              f"×{fmt(rs[0]['do_pole_per_s'] / rs[-1]['do_pole_per_s'], 3)} and the joint-2 RMSE after the onset rises "
-                             f"×{fmt(e_last / e_first, 3)}; {len(mech['rows']) - len(worst_ok)} of {len(mech['rows'])} runs diverged.")
+                             f"×{fmt(e_last / e_first, 3)}; {len(plain) - len(worst_ok)} of {len(plain)} runs diverged.")
+            for r in mech["rows"]:
+                if r.get("variant"):
+                    after = r["rmse_after_onset"][1] if r["rmse_after_onset"] else None
+                    same_g = next((x for x in plain if x["effectiveness"] == r["effectiveness"]), None)
+                    verdict = ("stays stable" if not r["diverged"] else f"still diverges (at {fmt(r['diverged_at_s'])} s)")
+                    L.append(f"Counter-test: at g = {fmt(r['effectiveness'])} with K_o / g (effective pole "
+                             f"{fmt(r['do_pole_per_s'], 3)} 1/s) the loop {verdict}, joint-2 RMSE after the onset {fmt(after)} rad"
+                             + (f" against {fmt(same_g['rmse_after_onset'][1])} rad with K_o" if same_g and same_g["rmse_after_onset"] else "")
+                             + (": the slow observer pole explains the loss of stability." if not r["diverged"] and same_g and same_g["diverged"]
+                                else ": restoring the observer pole alone does not explain the result." if r["diverged"] else "."))
         sweep = (mechanism.get("nftsmc_rho_hat0") or {}).get(ps)
         if sweep:
             L.append("")

@@ -42,6 +42,8 @@ n_faults            number of actuator faults of the scenario
 fault_types         their types, joined by ``+`` (empty without a fault)
 scenario            the scenario spec as JSON: ``{"faults": [...], "disturbances": [...]}``
 wall_s              wall time of the task (env construction, episode and metrics), s
+cpu_s               CPU time of the worker process over the task, s (``wall_s / cpu_s`` well
+                    above 1 means the cores were shared with other work)
 ==================  ======================================================================
 
 Resume: a rerun reads ``results.csv``, skips every (scenario_index, policy) already
@@ -111,10 +113,10 @@ DEFAULT_SCENARIOS_PATH = Path(__file__).resolve().with_name("scenarios_default.y
 RESULT_COLUMNS = (
     "scenario_index", "scenario_id", "policy", "seed", "episode_seed", "duration_s", "n_steps", "diverged",
     "rmse_mean", *(f"rmse_{j + 1}" for j in range(N_JOINTS)), "max_abs_error", "recovery_s", "recovered",
-    "n_faults", "fault_types", "scenario", "wall_s",
+    "n_faults", "fault_types", "scenario", "wall_s", "cpu_s",
 )
 #: Columns that must be equal between backends and reruns (everything but timing).
-DETERMINISTIC_COLUMNS = tuple(c for c in RESULT_COLUMNS if c != "wall_s")
+DETERMINISTIC_COLUMNS = tuple(c for c in RESULT_COLUMNS if c not in ("wall_s", "cpu_s"))
 
 _CONFIG_NAME = "sweep.json"
 _RESULTS_NAME = "results.csv"
@@ -308,7 +310,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     from benchmarks.evaluate import evaluate
     from benchmarks.metrics import episode_metrics
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     scenario = task["scenario"]
     env = _make_env(scenario, task["duration"])
     try:
@@ -336,6 +338,7 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
         "fault_types": "+".join(f["type"] for f in scenario["faults"]),
         "scenario": json.dumps(scenario, sort_keys=True, separators=(",", ":")),
         "wall_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - c0,
     }
     return row
 
@@ -348,7 +351,8 @@ def _parse_row(row: Mapping[str, str]) -> dict[str, Any]:
     out: dict[str, Any] = dict(row)
     for key in ("scenario_index", "seed", "episode_seed", "n_steps", "n_faults"):
         out[key] = int(row[key])
-    for key in ("duration_s", "rmse_mean", *(f"rmse_{j + 1}" for j in range(N_JOINTS)), "max_abs_error", "wall_s"):
+    for key in ("duration_s", "rmse_mean", *(f"rmse_{j + 1}" for j in range(N_JOINTS)), "max_abs_error", "wall_s",
+                "cpu_s"):
         out[key] = float(row[key])
     for key in ("diverged", "recovered"):
         if row[key] not in ("True", "False", ""):
@@ -679,13 +683,14 @@ def run_sweep(
         from tqdm import tqdm
 
         bar = tqdm(total=len(tasks), desc=f"sweep ({backend}, {workers} workers)", unit="run")
-    timing = {"steps": 0, "tasks": 0, "task_wall_s": 0.0}
+    timing = {"steps": 0, "tasks": 0, "task_wall_s": 0.0, "task_cpu_s": 0.0}
 
     def on_row(row: dict) -> None:
         append_csv_row(results_path, row, RESULT_COLUMNS)
         timing["steps"] += row["n_steps"]
         timing["tasks"] += 1
         timing["task_wall_s"] += row["wall_s"]
+        timing["task_cpu_s"] += row["cpu_s"]
         if bar is not None:
             bar.update(1)
 
@@ -697,16 +702,18 @@ def run_sweep(
             _run_local(tasks[:k], 1, on_row)
             # Rate from the tasks' own wall times (the pool start-up excluded), which can only
             # flatter the single process: the speed-up below is, if anything, an underestimate.
-            single = {"tasks": k, "steps": timing["steps"], "wall_s": timing["task_wall_s"]}
+            single = {"tasks": k, "steps": timing["steps"], "wall_s": timing["task_wall_s"],
+                      "cpu_s": timing["task_cpu_s"], "processes": 1}
         rest = tasks[k:]
         t_par = time.perf_counter()
-        steps_before = timing["steps"]
+        steps_before, cpu_before = timing["steps"], timing["task_cpu_s"]
         if rest:
             if backend == "local":
                 _run_local(rest, workers, on_row)
             else:
                 _run_ray(rest, workers, ray_address, on_row)
-        parallel = {"tasks": len(rest), "steps": timing["steps"] - steps_before, "wall_s": time.perf_counter() - t_par}
+        parallel = {"tasks": len(rest), "steps": timing["steps"] - steps_before, "wall_s": time.perf_counter() - t_par,
+                    "cpu_s": timing["task_cpu_s"] - cpu_before, "processes": workers}
     finally:
         if bar is not None:
             bar.close()
@@ -729,13 +736,22 @@ def run_sweep(
 
 def _throughput(steps: int, wall: float, *, backend: str, workers: int, single: dict | None,
                 parallel: dict, tasks: int) -> dict[str, Any]:
-    """Measured closed-loop steps/s of this invocation (None where nothing ran)."""
-    rate = lambda d: d["steps"] / d["wall_s"] if d and d["steps"] and d["wall_s"] > 0 else None  # noqa: E731
+    """Measured closed-loop steps/s of this invocation (None where nothing ran).
+
+    Per phase also ``steps_per_cpu_s`` (the cost of a step, independent of contention) and
+    ``cpu_share`` = task CPU time / (wall time x processes): below 1 when the cores were
+    shared with other work (or the pool was starting up).
+    """
+    def phase(d):
+        ok = d and d["steps"] and d["wall_s"] > 0
+        return {**d, "steps_per_s": d["steps"] / d["wall_s"] if ok else None,
+                "steps_per_cpu_s": d["steps"] / d["cpu_s"] if ok and d["cpu_s"] > 0 else None,
+                "cpu_share": d["cpu_s"] / (d["wall_s"] * d["processes"]) if ok else None}
+
     out = {"backend": backend, "workers": workers, "tasks": tasks, "env_steps": steps, "wall_s": wall,
-           "steps_per_s": steps / wall if steps and wall > 0 else None,
-           "parallel_phase": {**parallel, "steps_per_s": rate(parallel)}}
+           "steps_per_s": steps / wall if steps and wall > 0 else None, "parallel_phase": phase(parallel)}
     if single is not None:
-        out["single_process"] = {**single, "steps_per_s": rate(single)}
+        out["single_process"] = phase(single)
         if out["parallel_phase"]["steps_per_s"] and out["single_process"]["steps_per_s"]:
             out["speedup_parallel_over_single"] = out["parallel_phase"]["steps_per_s"] / out["single_process"]["steps_per_s"]
     return out
@@ -747,19 +763,26 @@ def sweep_throughput(*, policies: Sequence[str] = ("pid", "afismc_do"), n: int =
 
     The same ``n`` scenarios x ``policies`` are swept twice into temporary folders:
     once with ``workers=1`` (a pool of one process) and once with ``workers`` (default
-    ``os.cpu_count()``) on ``backend``.  The parallel figure includes the pool start-up.
+    ``os.cpu_count()``) on ``backend``, after a warm-up that starts the fork server.  Both
+    figures include their pool's start-up (and, for Ray, ``ray.init``).
 
     Returns
     -------
     dict
         ``single_steps_per_s``, ``parallel_steps_per_s``, ``speedup``, ``workers``,
-        ``env_steps`` (per sweep), ``identical`` (the two sweeps' metrics are equal), ``target_1_7x_met``
-        (only meaningful with 2 workers on 2 idle cores).
+        ``env_steps`` (per sweep), ``*_steps_per_cpu_s`` and ``*_cpu_share`` (see
+        :func:`_throughput`: a CPU share well below 1 means the cores were busy with other
+        work, and the speed-up says little), ``load_average_1min`` (after the runs),
+        ``identical`` (the two sweeps' metrics are equal), ``target_1_7x_met`` (only
+        meaningful with 2 workers on 2 idle cores).
     """
     import tempfile
 
     workers = _check_int((os.cpu_count() or 1) if workers is None else workers, "workers", lo=1)
     with tempfile.TemporaryDirectory(prefix="puma560-sweep-perf-") as tmp:
+        # Warm-up: start the fork server (imports) so that neither timed sweep pays for it.
+        run_sweep(policies[:1], 1, out=Path(tmp) / "warm-up", duration=0.01, seed=seed, workers=1, progress=False,
+                  report=False)
         one = run_sweep(policies, n, out=Path(tmp) / "one", duration=duration, seed=seed, workers=1,
                         progress=False, report=False)
         many = run_sweep(policies, n, out=Path(tmp) / "many", duration=duration, seed=seed, workers=workers,
@@ -770,8 +793,12 @@ def sweep_throughput(*, policies: Sequence[str] = ("pid", "afismc_do"), n: int =
         identical = [{c: r[c] for c in DETERMINISTIC_COLUMNS} for r in a] == [
             {c: r[c] for c in DETERMINISTIC_COLUMNS} for r in b]
     s1, sk = one["throughput"]["steps_per_s"], many["throughput"]["steps_per_s"]
+    p1, pk = one["throughput"]["parallel_phase"], many["throughput"]["parallel_phase"]
     return {"backend": backend, "workers": workers, "tasks": one["n_new"], "env_steps": one["throughput"]["env_steps"],
             "single_steps_per_s": s1, "parallel_steps_per_s": sk, "speedup": sk / s1,
+            "single_steps_per_cpu_s": p1["steps_per_cpu_s"], "parallel_steps_per_cpu_s": pk["steps_per_cpu_s"],
+            "single_cpu_share": p1["cpu_share"], "parallel_cpu_share": pk["cpu_share"],
+            "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
             "identical": identical, "target_1_7x_met": bool(sk / s1 >= 1.7)}
 
 

@@ -184,8 +184,9 @@ def _figures(rows: Sequence[Mapping[str, Any]], policies: Sequence[str], duratio
 def _throughput_lines(runs: Sequence[Mapping[str, Any]]) -> list[str]:
     lines = ["## Throughput (measured)", "",
              "Closed-loop env steps per second of wall time, per invocation of the sweep (pool start-up included).",
-             "", "| started | backend | workers | runs | env steps | wall (s) | steps/s | single-process steps/s | parallel phase steps/s | speed-up |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "", "| started | backend | workers | runs | env steps | wall (s) | steps/s | single-process steps/s | "
+             "parallel phase steps/s | speed-up | steps per CPU-s (single / parallel) | CPU share (single / parallel) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for run in runs:
         tp = run["throughput"]
         sp = tp.get("single_process") or {}
@@ -193,13 +194,16 @@ def _throughput_lines(runs: Sequence[Mapping[str, Any]]) -> list[str]:
         lines.append(
             f"| {run['started']} | {tp['backend']} | {tp['workers']} | {tp['tasks']} | {tp['env_steps']} | "
             f"{_fmt(tp['wall_s'], '.1f')} | {_fmt(tp['steps_per_s'], ',.0f')} | {_fmt(sp.get('steps_per_s'), ',.0f')} | "
-            f"{_fmt(pp.get('steps_per_s'), ',.0f')} | {_fmt(tp.get('speedup_parallel_over_single'), '.2f')} |"
+            f"{_fmt(pp.get('steps_per_s'), ',.0f')} | {_fmt(tp.get('speedup_parallel_over_single'), '.2f')} | "
+            f"{_fmt(sp.get('steps_per_cpu_s'), ',.0f')} / {_fmt(pp.get('steps_per_cpu_s'), ',.0f')} | "
+            f"{_fmt(sp.get('cpu_share'), '.2f')} / {_fmt(pp.get('cpu_share'), '.2f')} |"
         )
     lines += ["", "The single-process rate is measured in the same invocation on its first tasks, run on one "
               "worker process before the parallel phase, from the tasks' own wall times (start-up excluded); "
               "the speed-up is parallel-phase steps/s (start-up included) over it "
               "(the two phases run different scenarios, so it is an estimate; `benchmarks.sweep.sweep_throughput` "
-              "times the same tasks both ways).", ""]
+              "times the same tasks both ways). CPU share = the tasks' CPU time / (wall time x processes): "
+              "well below 1, the cores were shared with other work and the speed-up understates the sweep.", ""]
     return lines
 
 

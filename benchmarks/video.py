@@ -68,6 +68,7 @@ __all__ = [
     "VIDEO_CAMERA",
     "frame_steps",
     "add_arguments",
+    "default_tile_size",
     "grid_shape",
     "main",
     "parse_size",
@@ -109,7 +110,7 @@ _GHOST_INFLATE = 1.04  # the ghost's geoms are 4 % larger: no z-fighting where i
 
 #: The default camera, ``"video"``: a free camera framing the whole workspace of the
 #: paper's reference between the overlay panels (the model's ``front`` camera is wider).
-VIDEO_CAMERA = {"lookat": (0.0, 0.0, 0.75), "distance": 3.0, "azimuth": 135.0, "elevation": -14.0}
+VIDEO_CAMERA = {"lookat": (0.0, 0.0, 0.6), "distance": 3.0, "azimuth": 135.0, "elevation": -14.0}
 
 
 # ----------------------------------------------------------------------------- GL backend
@@ -188,6 +189,11 @@ def parse_size(text: str | Sequence[int]) -> tuple[int, int]:
         if not 64 <= v <= 1920 or v % 2:
             raise ValueError(f"size {name} must be an even number of pixels in [64, 1920], found {v}")
     return w, h
+
+
+def default_tile_size(n: int) -> tuple[int, int]:
+    """Tile size for ``n`` tiles: 480 x 480 for 1-2, 360 x 360 for more (software-render budget)."""
+    return (480, 480) if n <= 2 else (360, 360)
 
 
 def grid_shape(n: int) -> tuple[int, int]:
@@ -526,7 +532,7 @@ class _Overlay:
     def shade(self, tile: np.ndarray, n_faults: int) -> None:
         """Darken the panels behind the text (in place, numpy) for legibility."""
         top = 2 * (max(10, self.h // 22) + 4) + 2 * self.line
-        lo = self.chart_top - n_faults * self.line - 6
+        lo = self.chart_top - 4
         np.right_shift(tile[:top], 1, out=tile[:top])  # halve: in place, no float copy
         np.right_shift(tile[lo:], 1, out=tile[lo:])
 
@@ -561,6 +567,8 @@ class _Overlay:
                 draw.rectangle((x0 + pad + left - 2, y + top - 1, x0 + pad + right + 2, y + bottom + 1), fill=_RED)
                 label(img, (x0 + pad, y), "! " + text, self.small, _WHITE)
             else:
+                left, top, right, bottom = self._mask("  " + text, self.small)[1]
+                draw.rectangle((x0 + pad + left - 2, y + top - 1, x0 + pad + right + 2, y + bottom + 1), fill=(30, 30, 30))
                 label(img, (x0 + pad, y), "  " + text, self.small, _GREY)
             y += self.line
         # strip chart of |e| (log scale), decades 1e-6..1 rad, fault onsets, cursor
@@ -593,7 +601,7 @@ def render_video(
     env_kwargs: dict[str, Any] | None = None,
     duration: float = 40.0,
     fps: int = 30,
-    size: Any = (480, 480),
+    size: Any = None,
     out: str | os.PathLike = "results/fault.mp4",
     seed: int = 0,
     progress: bool = True,
@@ -619,8 +627,10 @@ def render_video(
         Video length, s of sim time; the video has ``round(duration * fps)`` frames.
     fps : int
         Frames per second of sim time (the video plays in real time).
-    size : "WxH" or (W, H)
+    size : "WxH", (W, H) or None
         One tile, pixels (even, 64-1920).  The frame is ``cols * W`` x ``rows * H``.
+        None: :func:`default_tile_size` (480 x 480 up to 2 tiles, 360 x 360 from 3,
+        so that the 4-tile 40 s fault video stays within ~2 min on 2 CPU cores).
     out : path
         The MP4, written atomically; a sidecar ``OUT.json`` records the parameters,
         the seed, the versions and the measured timings.
@@ -654,7 +664,7 @@ def render_video(
         No offscreen GL backend (the message names the packages to install).
     """
     items = _policy_items(policies)
-    width, height = parse_size(size)
+    width, height = default_tile_size(len(items)) if size is None else parse_size(size)
     if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or not 1 <= fps <= 240:
         raise ValueError(f"fps must be an integer in [1, 240], found {fps!r}")
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration) or duration <= 0:
@@ -747,9 +757,6 @@ def render_video(
                     t_encode += d_ - c_
             finally:
                 writer.close()
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a video is meant to be shared
     finally:
         tiles.close()
     wall = time.perf_counter() - t0
@@ -810,7 +817,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env-kwargs", default="{}", help="gym.make kwargs as JSON, e.g. '{\"faults\": null}'")
     parser.add_argument("--duration", type=float, default=40.0, help="video length, s of sim time (default: %(default)s)")
     parser.add_argument("--fps", type=int, default=30, help="frames per sim second (default: %(default)s)")
-    parser.add_argument("--size", default="480x480", help="one tile, WIDTHxHEIGHT pixels, even (default: %(default)s)")
+    parser.add_argument("--size", default=None,
+                        help="one tile, WIDTHxHEIGHT pixels, even (default: 480x480 up to 2 tiles, 360x360 from 3)")
     parser.add_argument("--out", default="results/fault.mp4", help="output .mp4 (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="env.reset seed (default: %(default)s)")
     parser.add_argument("--quality", choices=sorted(QUALITIES), default="fast",
@@ -837,7 +845,7 @@ def main(args: argparse.Namespace) -> int:
         print(f"puma560 video: error: {exc}", file=sys.stderr)
         return 3
     path = render_video(args.policies, env_id=args.env, env_kwargs=env_kwargs, duration=args.duration, fps=args.fps,
-                        size=parse_size(args.size), out=args.out, seed=args.seed, progress=not args.no_progress,
+                        size=None if args.size is None else parse_size(args.size), out=args.out, seed=args.seed, progress=not args.no_progress,
                         ghost=args.ghost, quality=args.quality, camera=args.camera, crf=args.crf,
                         workers=args.workers)
     meta = json.loads(path.with_name(path.name + ".json").read_text())

@@ -54,7 +54,7 @@ onset inside the episode, abrupt or incipient, plus random disturbances.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -326,8 +326,3 @@ def make_training_env(env_id: str, *, env_kwargs: Mapping[str, Any] | None = Non
     env = RandomScenarioWrapper(env, ScenarioSampler(scenario_distribution))
     return RLControlWrapper(env, **dict(wrapper_kwargs or {}))
 
-
-def _check_sequence(value: Any, name: str) -> Sequence:
-    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
-        raise ValueError(f"{name} must be a list, got {value!r}")
-    return value

@@ -69,11 +69,13 @@ def test_recovery_band():
 
 
 def test_detect_fault_onsets():
+    # row k = interval [t[k] - 1, t[k]), active flag evaluated at its start
     t = np.arange(1, 11) * 1.0
     act = np.zeros((10, 3), dtype=bool)
-    act[3:, 0] = True                   # joint 1 from t = 4
-    act[6:, 1:] = True                  # joints 2, 3 from t = 7
-    assert detect_fault_onsets(t, act) == [{"onset_s": 4.0, "joints": [1]}, {"onset_s": 7.0, "joints": [2, 3]}]
+    act[3:, 0] = True                   # joint 1 from the interval [3, 4)
+    act[6:, 1:] = True                  # joints 2, 3 from [6, 7)
+    assert detect_fault_onsets(t, act) == [{"onset_s": 3.0, "joints": [1]}, {"onset_s": 6.0, "joints": [2, 3]}]
+    assert detect_fault_onsets(t, act, dt=0.5)[0]["onset_s"] == 3.5
     assert detect_fault_onsets(t, np.zeros((10, 3), bool)) == []
 
 
@@ -92,7 +94,7 @@ def test_episode_metrics_windows_by_hand():
     e[:5, 0] = 0.001                    # t = 1..5
     e[5:, 0] = [0.004, 0.002, 0.0005, 0.0005, 0.0005]  # t = 6..10
     tau = np.arange(10.0)[:, None]      # TV 9 over 9 s -> 1 N m/s
-    active = (t >= 6)[:, None]
+    active = (t >= 7)[:, None]          # intervals [6, 7), ... : onset 6 s
     m = episode_metrics(_result(t, e, tau, active))
     assert m["faults"][0]["onset_s"] == 6.0 and m["faults"][0]["joints"] == [1]
     np.testing.assert_allclose(m["faults"][0]["rmse_before"], [0.001])

@@ -144,3 +144,20 @@ def test_cli_bad_input(tmp_path, capsys):
     assert cli_main(["paper", "--out", str(tmp_path), "--duration", "-1"]) == 2
     assert "duration" in capsys.readouterr().err
     assert re.search("Available", str(pytest.raises(ValueError, paper.run_paper, tmp_path, policies=["zzz"]).value))
+
+
+def test_tuned_set_runs_beside_paper(tmp_path, monkeypatch):
+    import controllers
+
+    tuned = tmp_path / "tuned_params.json"
+    tuned.write_text(json.dumps({"ctc": {"Kp": 400.0, "Kd": 40.0}}))
+    monkeypatch.setattr(controllers, "TUNED_PARAMS_PATH", tuned)
+    res = paper.run_paper(tmp_path / "out", duration=0.05, policies=["ctc", "pid"], workers=1, progress=False,
+                          figures=False)
+    keys = {(r["policy"], r["params"]) for r in res["rows"]}
+    assert keys == {("ctc", "paper"), ("pid", "paper"), ("ctc", "tuned")}
+    row = next(r for r in res["rows"] if r["params"] == "tuned")
+    assert row["parameters"]["Kp"] == [400.0] * 3
+    assert any("no entry for ['pid']" in n for n in res["meta"]["notes"])
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "params = `tuned`" in text and "no entry for ['pid']" in text

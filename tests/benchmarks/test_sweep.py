@@ -173,7 +173,7 @@ def test_results_file_schema(reference_sweep):
         assert row["seed"] == SEED and row["duration_s"] == DURATION
         assert row["n_faults"] == len(row["scenario"]["faults"])
         assert (row["recovered"] is None) == (row["n_faults"] == 0)
-        assert math.isfinite(row["rmse_mean"]) and row["wall_s"] > 0
+        assert math.isfinite(row["rmse_mean"]) and row["wall_s"] > 0 and row["cpu_s"] > 0
     config = json.loads((out / "sweep.json").read_text())
     assert config["seed"] == SEED and "versions" in config
 

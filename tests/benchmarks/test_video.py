@@ -163,7 +163,7 @@ def test_one_second_video(tmp_path):
                          out=tmp_path / "sub" / "v.mp4", seed=0, progress=False, workers=1)
     assert out == tmp_path / "sub" / "v.mp4"
     assert sorted(p.name for p in out.parent.iterdir()) == ["v.mp4", "v.mp4.json"]  # no temp file left
-    frames = _read(out)
+    frames = _read(out, 2 * w, h)
     assert frames.shape == (30, h, 2 * w, 3)  # duration x fps frames, two tiles side by side
     assert frames.std(axis=(1, 2, 3)).min() > 10.0  # not blank
     left, right = frames[:, :, :w].astype(float), frames[:, :, w:].astype(float)
@@ -189,19 +189,20 @@ def test_one_second_video(tmp_path):
     assert meta["frame_errors"]["zero torque"]["max_abs_error_rad"][1] > 2 * meta["frame_errors"]["ctc"]["max_abs_error_rad"][1]
 
 
-def _read(path):
-    """Every frame of a video, ``(n_frames, height, width, 3)`` uint8 (imageio's ffmpeg)."""
+def _read(path, width, height):
+    """Every frame of a video, ``(n_frames, height, width, 3)`` uint8, decoded by imageio's ffmpeg.
+
+    One ``subprocess.run``: imageio's readers can leave ffmpeg's pipes open (a
+    ResourceWarning, an error under ``filterwarnings = error``).
+    """
+    import subprocess
+
     import imageio_ffmpeg
 
-    # read_frames directly: imageio.v2's reader leaks its ffmpeg pipes (ResourceWarning)
-    gen = imageio_ffmpeg.read_frames(str(path))
-    try:
-        meta = next(gen)
-        w, h = meta["size"]
-        frames = [np.frombuffer(buf, dtype=np.uint8).reshape(h, w, 3) for buf in gen]
-    finally:
-        gen.close()
-    return np.stack(frames)
+    raw = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(path), "-f", "rawvideo",
+                          "-pix_fmt", "rgb24", "-"], capture_output=True, check=True).stdout
+    assert len(raw) % (width * height * 3) == 0, "frame size differs from the expected one"
+    return np.frombuffer(raw, dtype=np.uint8).reshape(-1, height, width, 3)
 
 
 def _ctc():
@@ -256,7 +257,7 @@ def test_gymnasium_record_video(tmp_path):
     env.close()
     files = sorted((tmp_path / "videos").glob("*.mp4"))
     assert len(files) == 1
-    frames = _read(files[0])
+    frames = _read(files[0], 64, 64)
     assert len(frames) == steps + 1 == 31  # the reset frame and one per step
     assert frames[0].shape == (64, 64, 3) and np.std(frames[0]) > 10.0
 
@@ -278,7 +279,7 @@ def test_sb3_vec_video_recorder(tmp_path):
     venv.close()
     files = sorted((tmp_path / "videos").glob("puma*.mp4"))
     assert len(files) == 1
-    frames = _read(files[0])
+    frames = _read(files[0], 64, 64)
     assert len(frames) == 21 and frames[0].shape == (64, 64, 3) and np.std(frames[0]) > 10.0
 
 

@@ -328,3 +328,39 @@ def test_callback_rmse_equals_benchmark_metric():
                         "Puma560Fault-v0", duration=0.3)
     np.testing.assert_allclose(ours["rmse"], ref, rtol=1e-12)
     assert ours["steps"] == 300 and not ours["diverged"]
+
+
+def test_docs_do_not_drift():
+    """The wrapper's doctest runs, and CORE_DEFAULTS are ControlCore's signature defaults."""
+    import doctest
+    import inspect
+
+    import benchmarks.rl.envs as rl_envs
+
+    assert doctest.testmod(rl_envs, optionflags=doctest.ELLIPSIS).failed == 0
+    sig = inspect.signature(ControlCore.__init__).parameters
+    for key, value in rl_envs.CORE_DEFAULTS.items():
+        default = sig[key].default
+        assert (list(default) if isinstance(default, tuple) else default) == value, key
+
+
+def test_cli_train_smoke(tmp_path, capsys):
+    from benchmarks.cli import main
+
+    hp = tmp_path / "sac.yml"
+    small = copy.deepcopy(SMALL)
+    for key in ("policy_delay", "noise_type", "noise_std"):  # TD3-only
+        small["Puma560Fault-v0"].pop(key)
+    hp.write_text(yaml.safe_dump(small))
+    rc = main(["train", "--algo", "sac", "--env", "Puma560Fault-v0", "--timesteps", "120", "--seed", "0",
+               "--out", str(tmp_path / "cli_pure"), "--log-dir", str(tmp_path / "log"), "--eval-freq", "0",
+               "--eval-duration", "0.05", "--checkpoint-freq", "0", "--hyperparams", str(hp), "--no-progress-bar"])
+    assert rc == 0
+    meta = json.loads((tmp_path / "cli_pure.json").read_text())
+    validate_metadata(meta)
+    assert meta["algo"] == "sac" and meta["residual"] is False and meta["timesteps"] == 120
+    assert set(meta["evaluation"]["baselines"]) == {"pid", "ctc"}
+    capsys.readouterr()
+    # bad input: a clear error and exit code 2, no traceback
+    assert main(["train", "--algo", "sac", "--env", "Nope-v0", "--out", str(tmp_path / "x")]) == 2
+    assert "env must be one of" in capsys.readouterr().err
