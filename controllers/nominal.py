@@ -46,6 +46,25 @@ __all__ = ["NominalModel"]
 _FIT_CACHE: dict[tuple[int, float, float], np.ndarray] = {}
 
 
+def _solve(G: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``G^-1 B`` by Gaussian elimination with partial pivoting, in elementwise numpy.
+
+    LAPACK's solve may split its work over threads and so round differently with
+    another thread count; this one gives the same bits on every machine.
+    """
+    A = np.concatenate([G, B], axis=1).astype(np.float64, copy=True)
+    n = G.shape[0]
+    for k in range(n):
+        p = k + int(np.argmax(np.abs(A[k:, k])))
+        if p != k:
+            A[[k, p]] = A[[p, k]]
+        A[k] /= A[k, k]
+        factors = A[:, k].copy()
+        factors[k] = 0.0
+        A -= factors[:, None] * A[k][None, :]
+    return A[:, n:]
+
+
 class NominalModel:
     """M(q), C(q, q̇)q̇ + G(q) and G(q) of the nominal PUMA 560, batched.
 
@@ -106,7 +125,7 @@ class NominalModel:
     # -- exact trigonometric regressor (3 joints) -----------------------------------------
     def _features(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
         """``φ(q) ⊗ x ⊗ x`` with ``x = [1, q̇]``, ``(batch, F (n + 1)²)`` (used for the fit)."""
-        phi = np.sin(q @ self._freq + self._phase)  # (batch, F): cos via the +π/2 phase, [0] = 1
+        phi = np.sin(np.einsum("bj,jf->bf", q, self._freq) + self._phase)  # (batch, F): cos via the +π/2 phase
         x = np.concatenate([np.ones((q.shape[0], 1)), qd], axis=1)
         xx = x[:, :, None] * x[:, None, :]
         return (phi[:, :, None] * xx.reshape(q.shape[0], 1, -1)).reshape(q.shape[0], -1)
@@ -161,10 +180,13 @@ class NominalModel:
             # normal equations (the features are well conditioned on random samples; the
             # fit is checked below on this instance's own MjData, so an inexact solve
             # cannot go unnoticed)
+            # einsum, not BLAS: a threaded BLAS sums in an order that depends on the thread
+            # count, and the fit must be bit-identical on every machine (determinism)
             A = np.zeros((F * nx * nx, Y.shape[1]))
-            G = X.T @ X
-            Ac = np.linalg.solve(G, X.T @ Y)
-            Ac += np.linalg.solve(G, X.T @ (Y - X @ Ac))  # one step of iterative refinement
+            G = np.einsum("ki,kj->ij", X, X)
+            Ac = _solve(G, np.einsum("ki,kj->ij", X, Y))
+            resid = Y - np.einsum("ki,ij->kj", X, Ac)
+            Ac += _solve(G, np.einsum("ki,kj->ij", X, resid))  # one step of iterative refinement
             A[cols] = Ac
             A.flags.writeable = False
             _FIT_CACHE[key] = A
