@@ -9,9 +9,11 @@ same way for every controller so that the ``tuned`` comparison stays fair:
   documented default where Table I is silent).  Every other parameter stays at
   its ``paper`` value.
 * **Budget.**  The same number of candidates for every controller
-  (``--trials``, default 16): candidate 0 is the ``paper`` set itself, the
-  others are drawn by a seeded random search (one generator per controller,
-  seeded from ``--seed`` and the controller's name).
+  (``--trials``, default 24), in two phases: two thirds global (candidate 0 is
+  the ``paper`` set itself, the others log-uniform draws), then one third local,
+  log-normal perturbations (sigma = ln(10)/4) of the phase-1 best, kept in the
+  range.  One seeded generator per controller and phase, from ``--seed`` and the
+  controller's name.
 * **Objective.**  The mean, over ``--scenarios`` training scenarios, of the
   mean joint RMSE (rad); a diverged episode scores ``DIVERGED_PENALTY``.  The
   training scenarios are draws of :class:`envs.ScenarioSampler` (its default
@@ -56,6 +58,9 @@ SEARCH_SPACE: dict[str, tuple[str, ...]] = {
 #: search range factor: [value / RANGE_FACTOR, value * RANGE_FACTOR]
 RANGE_FACTOR = 10.0
 
+#: share of the candidates drawn globally (phase 1); the rest perturb the phase-1 best (phase 2)
+GLOBAL_FRACTION = 2.0 / 3.0
+
 #: objective value of a diverged training episode, rad
 DIVERGED_PENALTY = 10.0
 
@@ -93,6 +98,24 @@ def candidates(name: str, trials: int, seed: int) -> list[dict[str, float]]:
     return out
 
 
+def local_candidates(name: str, centre: dict[str, float], count: int, seed: int) -> list[dict[str, float]]:
+    """``count`` log-normal perturbations (sigma = ln(RANGE_FACTOR) / 4) of ``centre``,
+    kept inside the search range."""
+    paper = _paper_values(name)
+    rng = np.random.default_rng([seed, zlib.crc32(name.encode()), 2])
+    log_f = math.log(RANGE_FACTOR)
+    out = []
+    for _ in range(count):
+        cand = {}
+        for key, value in centre.items():
+            lo, hi = paper[key] / RANGE_FACTOR, paper[key] * RANGE_FACTOR
+            cand[key] = float(min(max(value * math.exp(rng.normal(0.0, log_f / 4.0)), lo), hi)) if value else value
+        if name in ("pid", "pid_joint"):
+            cand["Ki"] = min(cand["Ki"], 0.9 * cand["Kp"] * cand["Kd"])
+        out.append(cand)
+    return out
+
+
 def training_scenarios(n: int, seed: int, duration: float) -> list[dict[str, Any]]:
     """``n`` scenarios from the default :class:`envs.ScenarioSampler`, seeded from ``seed``."""
     import envs
@@ -124,7 +147,7 @@ def _score(task: tuple[str, dict[str, float], dict[str, Any], float, int]) -> fl
     return min(float(metrics["rmse_mean"]), DIVERGED_PENALTY)
 
 
-def tune(names: list[str], *, trials: int = 16, n_scenarios: int = 3, duration: float = 15.0, seed: int = 0,
+def tune(names: list[str], *, trials: int = 24, n_scenarios: int = 3, duration: float = 15.0, seed: int = 0,
          workers: int = 2, progress: bool = True) -> dict[str, Any]:
     """Run the search; returns ``{name: best params, "_meta": {...}}``."""
     import controllers
@@ -139,30 +162,24 @@ def tune(names: list[str], *, trials: int = 16, n_scenarios: int = 3, duration: 
     if not (duration > 0 and math.isfinite(duration)):
         raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
     scenarios = training_scenarios(n_scenarios, seed + 1, duration)
-    tasks, index = [], []
-    cands = {name: candidates(name, trials, seed) for name in names}
-    for name in names:
-        for c, params in enumerate(cands[name]):
-            for s, scen in enumerate(scenarios):
-                tasks.append((name, params, scen, duration, seed))
-                index.append((name, c, s))
+    n_global = max(1, math.ceil(trials * GLOBAL_FRACTION))
     t0 = time.perf_counter()
-    if workers > 1:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            it = pool.map(_score, tasks, chunksize=1)
-            scores = list(_progress(it, len(tasks), progress))
-    else:
-        scores = list(_progress(map(_score, tasks), len(tasks), progress))
+    # phase 1: the paper set and global random candidates
+    cands = {name: candidates(name, n_global, seed) for name in names}
+    scores = _scores(cands, scenarios, duration, seed, workers, progress, "tune 1/2")
+    # phase 2: local perturbations of each controller's phase-1 best (same count for all)
+    if trials > n_global:
+        local = {name: local_candidates(name, cands[name][int(np.argmin(scores[name].mean(axis=1)))],
+                                        trials - n_global, seed) for name in names}
+        local_scores = _scores(local, scenarios, duration, seed, workers, progress, "tune 2/2")
+        for name in names:
+            cands[name] = cands[name] + local[name]
+            scores[name] = np.concatenate([scores[name], local_scores[name]])
     wall = time.perf_counter() - t0
-    table = {name: np.zeros((trials, n_scenarios)) for name in names}
-    for (name, c, s), value in zip(index, scores):
-        table[name][c, s] = value
     out: dict[str, Any] = {}
     log = {}
     for name in names:
-        objective = table[name].mean(axis=1)
+        objective = scores[name].mean(axis=1)
         best = int(np.argmin(objective))
         out[name] = cands[name][best]
         log[name] = {
@@ -170,11 +187,13 @@ def tune(names: list[str], *, trials: int = 16, n_scenarios: int = 3, duration: 
             "best_objective_rad": float(objective[best]),
             "paper_objective_rad": float(objective[0]),
             "candidates": [{"params": cands[name][c], "objective_rad": float(objective[c]),
-                            "per_scenario_rad": table[name][c].tolist()} for c in range(trials)],
+                            "phase": 1 if c < n_global else 2,
+                            "per_scenario_rad": scores[name][c].tolist()} for c in range(len(cands[name]))],
         }
     out["_meta"] = {
-        "procedure": "seeded random search, log-uniform over [x/10, 10x] around the paper values of SEARCH_SPACE; "
-                     "candidate 0 = paper; objective = mean over training scenarios of the mean joint RMSE, "
+        "procedure": "seeded random search, log-uniform over [x/10, 10x] around the paper values of SEARCH_SPACE "
+                     "(2/3 of the trials, candidate 0 = paper), then log-normal perturbations of the best (1/3); "
+                     "objective = mean over training scenarios of the mean joint RMSE, "
                      f"diverged = {DIVERGED_PENALTY} rad (benchmarks/tune.py)",
         "search_space": {name: list(SEARCH_SPACE[name]) for name in names},
         "range_factor": RANGE_FACTOR,
@@ -191,19 +210,40 @@ def tune(names: list[str], *, trials: int = 16, n_scenarios: int = 3, duration: 
     return out
 
 
-def _progress(iterable, total: int, enabled: bool):
+def _scores(cands: dict[str, list[dict[str, float]]], scenarios, duration, seed, workers, progress, desc):
+    """Objective of every (controller, candidate, scenario): ``{name: (n_candidates, n_scenarios)}``."""
+    tasks, index = [], []
+    for name, cand_list in cands.items():
+        for c, params in enumerate(cand_list):
+            for s_, scen in enumerate(scenarios):
+                tasks.append((name, params, scen, duration, seed))
+                index.append((name, c, s_))
+    if workers > 1:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            values = list(_progress(pool.map(_score, tasks, chunksize=1), len(tasks), progress, desc))
+    else:
+        values = list(_progress(map(_score, tasks), len(tasks), progress, desc))
+    table = {name: np.zeros((len(c), len(scenarios))) for name, c in cands.items()}
+    for (name, c, s_), value in zip(index, values):
+        table[name][c, s_] = value
+    return table
+
+
+def _progress(iterable, total: int, enabled: bool, desc: str = "tune"):
     if not enabled:
         yield from iterable
         return
     from tqdm import tqdm
 
-    yield from tqdm(iterable, total=total, desc="tune", unit="episode")
+    yield from tqdm(iterable, total=total, desc=desc, unit="episode")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controllers", default=",".join(SEARCH_SPACE),
                         help=f"comma-separated names (default: all: {','.join(SEARCH_SPACE)})")
-    parser.add_argument("--trials", type=int, default=16, help="candidates per controller, the same for all (default 16)")
+    parser.add_argument("--trials", type=int, default=24, help="candidates per controller, the same for all (default 24)")
     parser.add_argument("--scenarios", type=int, default=3, help="training scenarios per candidate (default 3)")
     parser.add_argument("--duration", type=float, default=15.0, help="training episode length, s (default 15)")
     parser.add_argument("--seed", type=int, default=0)

@@ -62,3 +62,14 @@ def test_small_tune_writes_a_file_make_controller_loads(tmp_path, monkeypatch):
     ctrl = controllers.make_controller("ctc", None, params="tuned", active_joints=3, control_dt=1e-3)
     assert np.allclose(ctrl.params["Kp"], result["ctc"]["Kp"])
     assert json.loads(path.read_text())["_meta"]["trials_per_controller"] == 3
+
+
+def test_local_candidates_stay_in_range_and_are_seeded():
+    centre = tune.candidates("afismc_do", 5, seed=0)[3]
+    local = tune.local_candidates("afismc_do", centre, 20, seed=0)
+    paper = tune._paper_values("afismc_do")
+    assert local == tune.local_candidates("afismc_do", centre, 20, seed=0)
+    for cand in local:
+        for key, value in cand.items():
+            assert paper[key] / tune.RANGE_FACTOR <= value <= paper[key] * tune.RANGE_FACTOR
+    assert local != [centre] * 20
