@@ -432,6 +432,14 @@ def run_paper(
         for ps in active_sets:
             figure_files[ps] = draw_all(out / "figures" / ps, rows=rows, traces=traces, params=ps,
                                         paper_data=paper_data, mechanism=mech.get(ps), rl_policies=rl_policies)
+    meta["rl_training"] = _rl_training(rl_policies)
+    if figures and rl_policies:
+        from .rl.curves import plot_training_curves
+        from .rl.policy import resolve_policy_path
+
+        jsons = [resolve_policy_path(p).with_suffix(".json") for p in rl_policies]
+        curve = plot_training_curves(jsons, out / "figures" / "rl_training_curves.png")
+        figure_files.setdefault("rl", []).append(str(Path(curve).relative_to(out)))
     meta["figures"] = figure_files
     meta["wall_s_total"] = float(time.perf_counter() - t_start)
 
@@ -442,6 +450,20 @@ def run_paper(
     io.atomic_write_json(out / "run.json", meta)
     write_report(out)
     return {"rows": rows, "meta": meta, "mechanism": mech}
+
+
+def _rl_training(rl_policies: list[str]) -> dict[str, dict[str, Any]]:
+    """Training cost of each RL policy, from its NAME.json (algo, timesteps, wall time, steps/s)."""
+    if not rl_policies:
+        return {}
+    from .rl.policy import resolve_policy_path
+
+    out = {}
+    for name in rl_policies:
+        meta = json.loads(resolve_policy_path(name).with_suffix(".json").read_text())
+        out[name] = {key: meta.get(key) for key in ("algo", "residual", "base", "timesteps", "env_steps", "seed",
+                                                     "wall_time_s", "steps_per_s", "control_period")}
+    return out
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -371,6 +371,19 @@ def render_report(rows: list[dict], meta: dict, mechanism: dict, paper_data: dic
                 if r is not None:
                     L.append(f"| {p} | " + " | ".join(fmt(x) for x in r["rmse"]) + f" | {fmt(r['rmse_mean'])} | {fmt(r['diverged'])} |")
             L.append("")
+        training = meta.get("rl_training") or {}
+        if training:
+            L.append("### RL training cost (from each policy's `NAME.json`)")
+            L.append("")
+            L.append("| policy | algo | residual on | RL steps | env steps | control period (s) | wall (s) | RL steps/s | seed |")
+            L.append("|---|---|---|---|---|---|---|---|---|")
+            for p, t in training.items():
+                L.append(f"| {p} | {t['algo']} | {t['base'] if t['residual'] else '—'} | {t['timesteps']} | {t['env_steps']} | "
+                         f"{fmt(t['control_period'])} | {fmt(t['wall_time_s'], 4)} | {fmt(t['steps_per_s'], 3)} | {t['seed']} |")
+            L.append("")
+            L.append("Training curve (evaluation RMSE against timesteps): "
+                     "[figures/rl_training_curves.png](figures/rl_training_curves.png).")
+            L.append("")
 
     for ps in params_sets:
         for scen in ("normal", "fault"):

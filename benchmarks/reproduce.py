@@ -29,8 +29,17 @@ def _paper_step(out: Path, args: argparse.Namespace) -> dict[str, Any]:
     return {"report": str(out / "paper" / "report.md"), "runs": len(res["rows"]), "notes": res["meta"]["notes"]}
 
 
+def _video_step(out: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """The fault scenario (71), CTC, PID, NFTSMC and AFISMC-DO side by side, to ``<out>/fault.mp4``."""
+    from .video import render_video
+
+    path = render_video("ctc,pid,nftsmc,afismc_do", env_id="Puma560Fault-v0", duration=args.duration,
+                        out=out / "fault.mp4", seed=args.seed, progress=not args.no_progress)
+    return {"video": str(path)}
+
+
 #: name -> step function (out_dir, args) -> summary dict
-STEPS: dict[str, Callable[[Path, argparse.Namespace], dict[str, Any]]] = {"paper": _paper_step}
+STEPS: dict[str, Callable[[Path, argparse.Namespace], dict[str, Any]]] = {"paper": _paper_step, "video": _video_step}
 
 
 def run_reproduce(args: argparse.Namespace) -> dict[str, Any]:

@@ -28,11 +28,13 @@ Puma560Fault-v0: &puma
         error_scale: 0.05
         error_clip: 10.0
         action_penalty: 0.0
+        action_rate_penalty: 0.5      # discourages bang-bang torques
   residual_overrides:
     env_wrapper:
       - benchmarks.rl.envs.RLControlWrapper:
           action_scale: [50.0, 300.0, 50.0]
           error_scale: 0.01
-          action_penalty: 0.01
+          action_penalty: 0.05
+          action_rate_penalty: 0.5    # discourages bang-bang residuals
     zero_init_actor: true
 Puma560-v0: *puma

@@ -37,6 +37,7 @@ Design
 * **Reward** (per RL step, the mean over its ``hold_steps`` env steps)::
 
       r = -mean_j min(|e_j| / error_scale, error_clip) - action_penalty * mean_j a_j^2
+          - action_rate_penalty * mean_j (a_j - a_prev_j)^2
 
   On divergence (``info["diverged"]``) the episode terminates with an extra
   ``-error_clip / (1 - gamma)``, the value of the worst reward held forever, so that
@@ -226,6 +227,9 @@ class RLControlWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         The per-joint error term is clipped at this many ``error_scale``.
     action_penalty : float
         Weight of ``mean(a^2)`` in the reward.
+    action_rate_penalty : float
+        Weight of ``mean((a - a_prev)^2)`` (the change of the held action): discourages
+        bang-bang torques.
     gamma : float
         Discount used for the divergence penalty ``-error_clip / (1 - gamma)``.
     **core
@@ -243,15 +247,18 @@ class RLControlWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """
 
     def __init__(self, env: gym.Env, *, error_scale: float = 0.01, error_clip: float = 10.0,
-                 action_penalty: float = 0.0, gamma: float = 0.98, **core: Any):
+                 action_penalty: float = 0.0, action_rate_penalty: float = 0.0, gamma: float = 0.98,
+                 **core: Any):
         gym.utils.RecordConstructorArgs.__init__(self, error_scale=error_scale, error_clip=error_clip,
-                                                 action_penalty=action_penalty, gamma=gamma, **core)
+                                                 action_penalty=action_penalty,
+                                                 action_rate_penalty=action_rate_penalty, gamma=gamma, **core)
         gym.Wrapper.__init__(self, env)
         for name, value in (("error_scale", error_scale), ("error_clip", error_clip)):
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
-        if not (isinstance(action_penalty, (int, float)) and math.isfinite(action_penalty) and action_penalty >= 0):
-            raise ValueError(f"action_penalty must be a non-negative number, got {action_penalty!r}")
+        for name, value in (("action_penalty", action_penalty), ("action_rate_penalty", action_rate_penalty)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a non-negative number, got {value!r}")
         if not (isinstance(gamma, (int, float)) and 0 <= gamma < 1):
             raise ValueError(f"gamma must be in [0, 1), got {gamma!r}")
         unknown = sorted(set(core) - set(CORE_DEFAULTS))
@@ -262,6 +269,7 @@ class RLControlWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.error_scale = float(error_scale)
         self.error_clip = float(error_clip)
         self.action_penalty = float(action_penalty)
+        self.action_rate_penalty = float(action_rate_penalty)
         self.divergence_penalty = -self.error_clip / (1.0 - gamma)
         n = self.core.n
         c = self.core.clip
@@ -285,7 +293,9 @@ class RLControlWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if a.shape[1] != self.core.n or not np.all(np.isfinite(a)):
             raise ValueError(f"action must be {self.core.n} finite numbers in [-1, 1], got {action!r}")
         core = self.core
-        core.action[:] = np.clip(a, -1.0, 1.0)
+        a = np.clip(a, -1.0, 1.0)
+        rate_cost = float(np.mean((a - core.action) ** 2))
+        core.action[:] = a
         cost = 0.0
         k = 0
         terminated = truncated = False
@@ -301,7 +311,8 @@ class RLControlWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 break
         core.counter += k
         self._obs = obs
-        reward = -cost / k - self.action_penalty * float(np.mean(core.action**2))
+        reward = (-cost / k - self.action_penalty * float(np.mean(core.action**2))
+                  - self.action_rate_penalty * rate_cost)
         if info.get("diverged", False):
             reward += self.divergence_penalty
         return core.features(obs[None, :], self._base_tau)[0], reward, terminated, truncated, info

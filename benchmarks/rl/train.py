@@ -283,7 +283,8 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
     gamma = float(algo_kwargs.get("gamma", 0.99))
     control.setdefault("gamma", gamma)
     env_kwargs = dict(hp.get("env_kwargs", {}) or {})
-    reward = {k: control.pop(k) for k in ("error_scale", "error_clip", "action_penalty", "gamma") if k in control}
+    reward = {k: control.pop(k) for k in ("error_scale", "error_clip", "action_penalty", "action_rate_penalty", "gamma")
+              if k in control}
 
     torch.set_num_threads(1)
 
@@ -329,6 +330,7 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
             "reward": {"error_scale": float(reward.get("error_scale", 0.01)),
                        "error_clip": float(reward.get("error_clip", 10.0)),
                        "action_penalty": float(reward.get("action_penalty", 0.0)),
+                       "action_rate_penalty": float(reward.get("action_rate_penalty", 0.0)),
                        "gamma": float(reward.get("gamma", gamma))},
             "timesteps": max(steps, 1), "timesteps_requested": timesteps,
             "env_steps": max(steps, 1) * core_cfg["hold_steps"], "seed": seed,

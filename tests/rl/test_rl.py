@@ -364,3 +364,18 @@ def test_cli_train_smoke(tmp_path, capsys):
     # bad input: a clear error and exit code 2, no traceback
     assert main(["train", "--algo", "sac", "--env", "Nope-v0", "--out", str(tmp_path / "x")]) == 2
     assert "env must be one of" in capsys.readouterr().err
+
+
+def test_reward_formula():
+    """r = -mean_j min(|e_j|/s, clip) - w_a mean(a^2) - w_r mean((a - a_prev)^2), one env step per RL step."""
+    env = RLControlWrapper(gym.make("Puma560-v0", duration=0.05), hold_steps=1, error_scale=0.001,
+                           error_clip=3.0, action_penalty=0.2, action_rate_penalty=0.7)
+    env.reset(seed=0)
+    prev = np.zeros(3)
+    for a in ([0.5, -0.2, 0.1], [0.1, 0.0, -0.3]):
+        a = np.array(a)
+        _, r, _, _, info = env.step(a)
+        e = info["tracking_error"]
+        expected = -np.mean(np.minimum(np.abs(e) / 0.001, 3.0)) - 0.2 * np.mean(a**2) - 0.7 * np.mean((a - prev) ** 2)
+        assert r == pytest.approx(expected, rel=1e-12)
+        prev = a
