@@ -9,7 +9,7 @@ same way for every controller so that the ``tuned`` comparison stays fair:
   documented default where Table I is silent).  Every other parameter stays at
   its ``paper`` value.
 * **Budget.**  The same number of candidates for every controller
-  (``--trials``, default 24), in two phases: two thirds global (candidate 0 is
+  (``--trials``, default 18), in two phases: two thirds global (candidate 0 is
   the ``paper`` set itself, the others log-uniform draws), then one third local,
   log-normal perturbations (sigma = ln(10)/4) of the phase-1 best, kept in the
   range.  One seeded generator per controller and phase, from ``--seed`` and the
@@ -58,6 +58,9 @@ SEARCH_SPACE: dict[str, tuple[str, ...]] = {
 #: search range factor: [value / RANGE_FACTOR, value * RANGE_FACTOR]
 RANGE_FACTOR = 10.0
 
+#: lower bounds that the laws themselves impose, above the range's: (40) needs lambda_min(K_o) > 1/2
+FLOORS = {"K_o": 0.55}
+
 #: share of the candidates drawn globally (phase 1); the rest perturb the phase-1 best (phase 2)
 GLOBAL_FRACTION = 2.0 / 3.0
 
@@ -90,7 +93,7 @@ def candidates(name: str, trials: int, seed: int) -> list[dict[str, float]]:
             if value == 0.0:
                 cand[key] = float(rng.uniform(0.0, 1.0))
             else:
-                cand[key] = float(value * math.exp(rng.uniform(-log_f, log_f)))
+                cand[key] = max(float(value * math.exp(rng.uniform(-log_f, log_f))), FLOORS.get(key, 0.0))
         if name in ("pid", "pid_joint"):
             # keep the characteristic polynomial s^3 + Kd s^2 + Kp s + Ki Hurwitz-feasible
             cand["Ki"] = min(cand["Ki"], 0.9 * cand["Kp"] * cand["Kd"])
@@ -108,7 +111,7 @@ def local_candidates(name: str, centre: dict[str, float], count: int, seed: int)
     for _ in range(count):
         cand = {}
         for key, value in centre.items():
-            lo, hi = paper[key] / RANGE_FACTOR, paper[key] * RANGE_FACTOR
+            lo, hi = max(paper[key] / RANGE_FACTOR, FLOORS.get(key, 0.0)), paper[key] * RANGE_FACTOR
             cand[key] = float(min(max(value * math.exp(rng.normal(0.0, log_f / 4.0)), lo), hi)) if value else value
         if name in ("pid", "pid_joint"):
             cand["Ki"] = min(cand["Ki"], 0.9 * cand["Kp"] * cand["Kd"])
@@ -137,7 +140,10 @@ def _score(task: tuple[str, dict[str, float], dict[str, Any], float, int]) -> fl
     env = gym.make("Puma560-v0", duration=duration, faults=scenario["faults"],
                    disturbances=scenario["disturbances"])
     try:
-        policy = controllers.make_controller(name, env, params=params)
+        try:
+            policy = controllers.make_controller(name, env, params=params)
+        except ValueError:  # a candidate the law's own conditions reject, e.g. (40): scored as a failure
+            return DIVERGED_PENALTY
         result = evaluate(policy, env, seed=seed, record=False)
     finally:
         env.close()
@@ -147,7 +153,7 @@ def _score(task: tuple[str, dict[str, float], dict[str, Any], float, int]) -> fl
     return min(float(metrics["rmse_mean"]), DIVERGED_PENALTY)
 
 
-def tune(names: list[str], *, trials: int = 24, n_scenarios: int = 3, duration: float = 15.0, seed: int = 0,
+def tune(names: list[str], *, trials: int = 18, n_scenarios: int = 3, duration: float = 12.0, seed: int = 0,
          workers: int = 2, progress: bool = True) -> dict[str, Any]:
     """Run the search; returns ``{name: best params, "_meta": {...}}``."""
     import controllers
@@ -243,9 +249,9 @@ def _progress(iterable, total: int, enabled: bool, desc: str = "tune"):
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controllers", default=",".join(SEARCH_SPACE),
                         help=f"comma-separated names (default: all: {','.join(SEARCH_SPACE)})")
-    parser.add_argument("--trials", type=int, default=24, help="candidates per controller, the same for all (default 24)")
+    parser.add_argument("--trials", type=int, default=18, help="candidates per controller, the same for all (default 18)")
     parser.add_argument("--scenarios", type=int, default=3, help="training scenarios per candidate (default 3)")
-    parser.add_argument("--duration", type=float, default=15.0, help="training episode length, s (default 15)")
+    parser.add_argument("--duration", type=float, default=12.0, help="training episode length, s (default 12)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--out", default=None, help="parameter file (default controllers/tuned_params.json)")

@@ -19,7 +19,8 @@ def test_candidates_start_from_paper_and_stay_in_range(name):
     for cand in cands[1:]:
         assert set(cand) == set(tune.SEARCH_SPACE[name])
         for key, value in cand.items():
-            lo, hi = paper[key] / tune.RANGE_FACTOR, paper[key] * tune.RANGE_FACTOR
+            lo = max(paper[key] / tune.RANGE_FACTOR, tune.FLOORS.get(key, 0.0))
+            hi = paper[key] * tune.RANGE_FACTOR
             assert lo * (1 - 1e-12) <= value <= hi * (1 + 1e-12), (key, value)
     # the same seed gives the same search; another seed another one
     assert tune.candidates(name, 12, seed=0) == cands
@@ -71,5 +72,19 @@ def test_local_candidates_stay_in_range_and_are_seeded():
     assert local == tune.local_candidates("afismc_do", centre, 20, seed=0)
     for cand in local:
         for key, value in cand.items():
-            assert paper[key] / tune.RANGE_FACTOR <= value <= paper[key] * tune.RANGE_FACTOR
+            assert max(paper[key] / tune.RANGE_FACTOR, tune.FLOORS.get(key, 0.0)) <= value <= paper[key] * tune.RANGE_FACTOR
     assert local != [centre] * 20
+
+
+def test_every_candidate_is_a_valid_controller():
+    # the search never proposes what the law itself rejects, e.g. (40): lambda_min(K_o) > 1/2
+    for name in tune.SEARCH_SPACE:
+        cands = tune.candidates(name, 30, seed=0)
+        cands += tune.local_candidates(name, min(cands, key=lambda c: sum(c.values())), 30, seed=0)
+        for cand in cands:
+            controllers.make_controller(name, None, params=cand, active_joints=3, control_dt=1e-3)
+
+
+def test_an_invalid_candidate_scores_as_a_failure():
+    scen = tune.training_scenarios(1, seed=1, duration=0.05)[0]
+    assert tune._score(("afismc_do", {"K_o": 0.4}, scen, 0.05, 0)) == tune.DIVERGED_PENALTY
