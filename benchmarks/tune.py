@@ -14,8 +14,9 @@ same way for every controller so that the ``tuned`` comparison stays fair:
   log-normal perturbations (sigma = ln(10)/4) of the phase-1 best, kept in the
   range.  One seeded generator per controller and phase, from ``--seed`` and the
   controller's name.
-* **Objective.**  The mean, over ``--scenarios`` training scenarios, of the
-  mean joint RMSE (rad); a diverged episode scores ``DIVERGED_PENALTY``.  The
+* **Objective.**  The geometric mean, over ``--scenarios`` training scenarios,
+  of the mean joint RMSE (rad) (:func:`objective_of`); a diverged episode (or a
+  candidate the law rejects) scores ``DIVERGED_PENALTY``.  The
   training scenarios are draws of :class:`envs.ScenarioSampler` (its default
   distribution: random gain, bias, stuck and intermittent faults, abrupt or
   incipient, with random disturbances and payloads) on ``Puma560-v0``'s plant
@@ -153,7 +154,7 @@ def _score(task: tuple[str, dict[str, float], dict[str, Any], float, int]) -> fl
     return min(float(metrics["rmse_mean"]), DIVERGED_PENALTY)
 
 
-def tune(names: list[str], *, trials: int = 18, n_scenarios: int = 3, duration: float = 12.0, seed: int = 0,
+def tune(names: list[str], *, trials: int = 18, n_scenarios: int = 4, duration: float = 10.0, seed: int = 0,
          workers: int = 2, progress: bool = True) -> dict[str, Any]:
     """Run the search; returns ``{name: best params, "_meta": {...}}``."""
     import controllers
@@ -175,7 +176,7 @@ def tune(names: list[str], *, trials: int = 18, n_scenarios: int = 3, duration: 
     scores = _scores(cands, scenarios, duration, seed, workers, progress, "tune 1/2")
     # phase 2: local perturbations of each controller's phase-1 best (same count for all)
     if trials > n_global:
-        local = {name: local_candidates(name, cands[name][int(np.argmin(scores[name].mean(axis=1)))],
+        local = {name: local_candidates(name, cands[name][int(np.argmin(objective_of(scores[name])))],
                                         trials - n_global, seed) for name in names}
         local_scores = _scores(local, scenarios, duration, seed, workers, progress, "tune 2/2")
         for name in names:
@@ -185,7 +186,7 @@ def tune(names: list[str], *, trials: int = 18, n_scenarios: int = 3, duration: 
     out: dict[str, Any] = {}
     log = {}
     for name in names:
-        objective = scores[name].mean(axis=1)
+        objective = objective_of(scores[name])
         best = int(np.argmin(objective))
         out[name] = cands[name][best]
         log[name] = {
@@ -199,7 +200,7 @@ def tune(names: list[str], *, trials: int = 18, n_scenarios: int = 3, duration: 
     out["_meta"] = {
         "procedure": "seeded random search, log-uniform over [x/10, 10x] around the paper values of SEARCH_SPACE "
                      "(2/3 of the trials, candidate 0 = paper), then log-normal perturbations of the best (1/3); "
-                     "objective = mean over training scenarios of the mean joint RMSE, "
+                     "objective = geometric mean over training scenarios of the mean joint RMSE, "
                      f"diverged = {DIVERGED_PENALTY} rad (benchmarks/tune.py)",
         "search_space": {name: list(SEARCH_SPACE[name]) for name in names},
         "range_factor": RANGE_FACTOR,
@@ -214,6 +215,14 @@ def tune(names: list[str], *, trials: int = 18, n_scenarios: int = 3, duration: 
         "log": log,
     }
     return out
+
+
+def objective_of(per_scenario: np.ndarray) -> np.ndarray:
+    """The search objective of each candidate (row): the geometric mean over the training
+    scenarios of the mean joint RMSE.  A geometric mean weighs a 2x improvement the same in
+    every scenario, so one scenario no controller can handle (a stuck gravity-loaded joint)
+    does not drown the others."""
+    return np.exp(np.mean(np.log(np.maximum(per_scenario, 1e-12)), axis=1))
 
 
 def _scores(cands: dict[str, list[dict[str, float]]], scenarios, duration, seed, workers, progress, desc):
@@ -250,8 +259,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controllers", default=",".join(SEARCH_SPACE),
                         help=f"comma-separated names (default: all: {','.join(SEARCH_SPACE)})")
     parser.add_argument("--trials", type=int, default=18, help="candidates per controller, the same for all (default 18)")
-    parser.add_argument("--scenarios", type=int, default=3, help="training scenarios per candidate (default 3)")
-    parser.add_argument("--duration", type=float, default=12.0, help="training episode length, s (default 12)")
+    parser.add_argument("--scenarios", type=int, default=4, help="training scenarios per candidate (default 4)")
+    parser.add_argument("--duration", type=float, default=10.0, help="training episode length, s (default 10)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     parser.add_argument("--out", default=None, help="parameter file (default controllers/tuned_params.json)")

@@ -229,11 +229,29 @@ class RLPolicy:
         act = core.counter % core.hold_steps == 0
         if act.any():
             feats = core.features(obs, base)[act]
-            a, _ = self.model.predict(feats, deterministic=deterministic)
+            a = self._network(feats, deterministic)
             core.action[act] = np.clip(np.asarray(a, dtype=np.float64).reshape(-1, n), -1.0, 1.0)
         core.counter += 1
         tau = core.torque(base)
         return (tau[0].copy() if single else tau), state
+
+    def _network(self, feats: np.ndarray, deterministic: bool) -> np.ndarray:
+        """The SB3 model's action, computed with one torch thread.
+
+        A matmul's reduction order depends on the thread count, and the closed loop
+        amplifies last-bit differences; one thread (as in training) makes every
+        evaluation bit-identical to the numbers in NAME.json on any machine setting.
+        """
+        import torch
+
+        threads = torch.get_num_threads()
+        if threads == 1:
+            return self.model.predict(feats, deterministic=deterministic)[0]
+        torch.set_num_threads(1)
+        try:
+            return self.model.predict(feats, deterministic=deterministic)[0]
+        finally:
+            torch.set_num_threads(threads)
 
     def __repr__(self) -> str:
         return f"RLPolicy({self.name!r}, control_period={self.core.control_period})"

@@ -54,7 +54,7 @@ _NON_ALGO_KEYS = {"n_timesteps", "policy", "env_kwargs", "env_wrapper", "normali
 _WRAPPERS = {"envs.RandomScenarioWrapper": "scenario", "benchmarks.rl.envs.RLControlWrapper": "control"}
 
 __all__ = ["HELP", "add_arguments", "main", "train", "load_hyperparams", "algo_class",
-           "evaluate_paper_scenarios", "rollout_rmse"]
+           "evaluate_paper_scenarios", "rollout_rmse", "refresh_evaluation"]
 
 
 def algo_class(name: str):
@@ -191,7 +191,6 @@ def _make_callback_class():
                      "mean_rmse": {k: v["mean_rmse"] for k, v in results.items()},
                      "diverged": {k: v["diverged"] for k, v in results.items()}}
             self.curve.append(point)
-            self.last_results = results
             for k, v in results.items():
                 self.logger.record(f"eval/{k}/mean_rmse", v["mean_rmse"])
             train_wall = max(wall - self.eval_time, 1e-9)
@@ -340,7 +339,8 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
             "scenario_distribution": envs.ScenarioSampler(distribution).distribution,
             "training_episode_s": float(env_kwargs.get("duration", 40.0)),
             "versions": versions(),
-            "evaluation": {"duration_s": eval_duration, "scenarios": results, **(extra or {})},
+            "evaluation": {"duration_s": eval_duration, "loop": "benchmarks.rl.train.rollout_rmse (seed 0)",
+                           "scenarios": results, **(extra or {})},
             "stopped_by_wall_time": bool(eval_cb.stopped_by_wall),
             "training_curve": curve, "zip_sha256": sha256_file(zip_path), "selection": selection,
         }
@@ -361,10 +361,11 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
           f"control_period={core_cfg['hold_steps'] * control_dt}s log_dir={log_dir}", flush=True)
     model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks), progress_bar=progress_bar,
                 tb_log_name=name)
-    if not eval_cb.curve or eval_cb.curve[-1]["timesteps"] != model.num_timesteps:
-        results = eval_cb.evaluate()
-    else:
-        results = eval_cb.last_results
+    # SB3 runs the callback before the gradient step of the same env step, so the last
+    # callback evaluation saw the model one update before the final one: evaluate again.
+    if eval_cb.curve and eval_cb.curve[-1]["timesteps"] == model.num_timesteps:
+        eval_cb.curve.pop()
+    results = eval_cb.evaluate()
     wall = time.perf_counter() - t0
     base_results = {}
     for b in baselines:
@@ -377,6 +378,31 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
           + " ".join(f"{k}={v['mean_rmse']:.5f}" for k, v in results.items()), flush=True)
     vec_env.close()
     return (meta, model) if return_model else meta
+
+
+def refresh_evaluation(zip_path: str | Path, *, duration: float = 40.0) -> dict[str, Any]:
+    """Re-evaluate a packaged policy from its zip and rewrite ``evaluation.scenarios`` and the
+    last training-curve point of its NAME.json (the zip and its SHA-256 are untouched).
+
+    For packages written before the final evaluation was taken after the last gradient step.
+    """
+    from benchmarks.io import atomic_write_json
+
+    from .policy import load_rl_policy, read_metadata, resolve_policy_path, validate_metadata
+
+    path = resolve_policy_path(zip_path)
+    meta = read_metadata(path)
+    results = evaluate_paper_scenarios(load_rl_policy(path), duration=duration)
+    meta["evaluation"]["scenarios"] = results
+    meta["evaluation"]["duration_s"] = duration
+    meta["evaluation"]["loop"] = "benchmarks.rl.train.rollout_rmse (seed 0)"
+    meta["evaluation"]["refreshed_from_zip"] = True
+    if meta["training_curve"] and meta["training_curve"][-1]["timesteps"] == meta["timesteps"]:
+        meta["training_curve"][-1]["mean_rmse"] = {k: v["mean_rmse"] for k, v in results.items()}
+        meta["training_curve"][-1]["diverged"] = {k: v["diverged"] for k, v in results.items()}
+    validate_metadata(meta)
+    atomic_write_json(path.with_suffix(".json"), meta)
+    return meta
 
 
 def _zero_actor_output(model) -> None:

@@ -52,6 +52,8 @@ def test_small_tune_writes_a_file_make_controller_loads(tmp_path, monkeypatch):
     result = tune.tune(["ctc"], trials=3, n_scenarios=1, duration=0.5, seed=0, workers=1, progress=False)
     log = result["_meta"]["log"]["ctc"]
     objectives = [c["objective_rad"] for c in log["candidates"]]
+    for c in log["candidates"]:  # the objective is the geometric mean over the scenarios
+        assert c["objective_rad"] == pytest.approx(math.exp(np.mean(np.log(c["per_scenario_rad"]))), rel=1e-12)
     assert log["best_objective_rad"] == min(objectives)
     assert result["ctc"] == log["candidates"][int(np.argmin(objectives))]["params"]
     assert all(math.isfinite(x) for x in objectives)

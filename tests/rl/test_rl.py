@@ -379,3 +379,14 @@ def test_reward_formula():
         expected = -np.mean(np.minimum(np.abs(e) / 0.001, 3.0)) - 0.2 * np.mean(a**2) - 0.7 * np.mean((a - prev) ** 2)
         assert r == pytest.approx(expected, rel=1e-12)
         prev = a
+
+
+def test_metadata_evaluation_is_that_of_the_saved_zip(trained):
+    """NAME.json's numbers are reproduced exactly by evaluating the shipped zip afresh."""
+    from benchmarks.rl.train import rollout_rmse
+
+    meta = trained["meta"]
+    pol = load_rl_policy(trained["zip"])
+    for env_id, rec in meta["evaluation"]["scenarios"].items():
+        assert rollout_rmse(pol, env_id, duration=meta["evaluation"]["duration_s"]) == rec
+    assert meta["training_curve"][-1]["mean_rmse"] == {k: v["mean_rmse"] for k, v in meta["evaluation"]["scenarios"].items()}
