@@ -348,9 +348,15 @@ def render_report(rows: list[dict], meta: dict, mechanism: dict, paper_data: dic
             for r in sweep["rows"]:
                 L.append(f"| {fmt(r['rho_hat0'])} | {_mean_text(r['normal'])} | {_mean_text(r['fault'])} | "
                          f"{fmt(np.mean(tn))} / {fmt(np.mean(tf))} |")
-            vals = [r["fault"]["rmse_mean"] for r in sweep["rows"]]
+            # a diverged run's RMSE covers only the steps before the divergence: not comparable
+            vals = [r["fault"]["rmse_mean"] for r in sweep["rows"] if not r["fault"].get("diverged")]
+            n_div = len(sweep["rows"]) - len(vals)
             L.append("")
-            L.append(f"Under the faults the mean RMSE spans ×{fmt(max(vals) / min(vals), 3)} over these ρ̂(0) values.")
+            if len(vals) >= 2 and min(vals) > 0:
+                L.append(f"Under the faults the mean RMSE spans ×{fmt(max(vals) / min(vals), 3)} over the ρ̂(0) values "
+                         f"that did not diverge" + (f" ({n_div} diverged)." if n_div else "."))
+            else:
+                L.append(f"Under the faults {n_div} of {len(sweep['rows'])} ρ̂(0) values diverged.")
         L.append("")
 
     for ps in params_sets:
@@ -404,10 +410,15 @@ def render_report(rows: list[dict], meta: dict, mechanism: dict, paper_data: dic
             if rn is None or rf is None:
                 continue
             de = ", ".join(fmt(x, 3) for x in rn["do_error_rms"]) if rn.get("do_error_rms") else "—"
-            L.append(f"| {_name(p)} | {fmt(rn['rmse_mean'])} | {fmt(rf['rmse_mean'])}{' (diverged)' if rf['diverged'] else ''} | "
+            L.append(f"| {_name(p)} | {fmt(rn['rmse_mean'])}{' (diverged)' if rn['diverged'] else ''} | "
+                     f"{fmt(rf['rmse_mean'])}{' (diverged)' if rf['diverged'] else ''} | "
                      f"{fmt(np.mean(rn['chattering']))} | {fmt(np.mean(rf['chattering']))} | {de} |")
         present = [p for p in ABLATION if _row(rows, "normal", p, ps)]
-        if len(present) == len(ABLATION):
+        if len(present) == len(ABLATION) and any(_row(rows, "normal", p, ps)["diverged"] for p in ABLATION):
+            L.append("")
+            L.append("Section IV's chattering claim is not evaluated: a normal-operation run diverged, so its "
+                     "chattering covers only part of the run.")
+        elif len(present) == len(ABLATION):
             ch = [np.mean(_row(rows, "normal", p, ps)["chattering"]) for p in ABLATION]
             mono = all(a >= b for a, b in zip(ch, ch[1:]))
             L.append("")

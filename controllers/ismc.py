@@ -32,8 +32,11 @@ lam        5        λ of the surface (16), 1/s
 K1         3        backstepping gain (54), 1/s (scalar, (n,) or diagonal)
 K2         3        backstepping gain (59), 1/s
 rho        10       known bound ρ on ‖Υ‖ = ‖δ + Ξ‖, rad/s² (our choice: above the
-                    friction + load of (68)–(69), ≈ 4 rad/s², and the joint-1 bias
-                    fault of (71), ≈ 46 N m / 3.6 kg m²)
+                    friction + load of (68)–(69), ≈ 4–7 rad/s².  It does NOT cover
+                    the faults of (71): the joint-1 bias alone reaches 46 N m / M11
+                    ≈ 9–17 rad/s² along the reference, and a gain fault makes Υ grow
+                    with u.  Under (71) the bound assumption of (22)–(23) is violated,
+                    which is the paper's own argument for Section IV.)
 nu         0.1      ν of (21), rad/s²
 =========  =======  ============================================================
 

@@ -450,7 +450,7 @@ class PaperFriction(Disturbance):
     joint 3); ``joint3_viscous_sign=+1`` flips it, for the reproduction notes.
     """
 
-    type = "paper"
+    type = "paper_friction"
     category = "friction"
 
     def __init__(self, joint3_viscous_sign: float = -1.0):
@@ -488,7 +488,7 @@ class ToolboxFriction(Disturbance):
     """The toolbox's viscous + Coulomb friction, joint side: ``F = G^2 B qd + |G| Tc(sign qd)``
     (Tc+ for qd > 0, Tc- for qd < 0, 0 at rest), applied as ``-F``."""
 
-    type = "toolbox"
+    type = "toolbox_friction"
     category = "friction"
 
     def __init__(self, scale: float = 1.0):
@@ -511,7 +511,11 @@ class ToolboxFriction(Disturbance):
         return {"type": self.type, "scale": self.scale}
 
 
-FRICTION_TYPES: dict[str, type[Disturbance]] = {"paper": PaperFriction, "toolbox": ToolboxFriction}
+FRICTION_TYPES: dict[str, type[Disturbance]] = {
+    "paper": PaperFriction, "toolbox": ToolboxFriction,
+    # the names they have as disturbance specs (their to_spec()), accepted here too
+    "paper_friction": PaperFriction, "toolbox_friction": ToolboxFriction,
+}
 
 
 def make_friction(spec: Any) -> Disturbance | None:
@@ -525,7 +529,7 @@ def make_friction(spec: Any) -> Disturbance | None:
     if not isinstance(spec, Mapping) or spec.get("type") not in FRICTION_TYPES:
         raise ValueError(f"friction must be one of None, 'paper', 'toolbox' or a spec with one of these types, got {spec!r}")
     kwargs = {k: v for k, v in spec.items() if k != "type"}
-    allowed = {"paper": ("joint3_viscous_sign",), "toolbox": ("scale",)}[spec["type"]]
+    allowed = ("joint3_viscous_sign",) if FRICTION_TYPES[spec["type"]] is PaperFriction else ("scale",)
     _check_keys(spec, allowed, "friction")
     return FRICTION_TYPES[spec["type"]](**kwargs)
 

@@ -386,9 +386,10 @@ class Puma560Env(EffectHost, gym.Env):
         qvel = d.qvel.tolist()
         q_d, qd_d, qdd_d = self.reference(t)
         diverged = self._diverged(qpos, qvel, t)
-        if diverged:
+        if diverged:  # the last finite observation, and the error it shows
             obs = self._last_obs.copy()
             qpos = obs[:n].tolist()
+            q_d = obs[2 * n : 3 * n].tolist()
         else:
             obs = np.array(qpos + qvel + q_d + qd_d + qdd_d)
             self._last_obs = obs

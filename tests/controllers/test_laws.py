@@ -98,7 +98,8 @@ def test_afismc_do_fast_equals_plain_reference():
     ref = AFISMCDOReference(make("afismc_do"))
     rng = np.random.default_rng(3)
     # 60 steps: more than the FLS's 16 factored terms, so V, the pending terms and the
-    # flush are all exercised; the nominal model is the regressor here, MuJoCo in ref.
+    # flush are all exercised.  Unbatched, both sides use MuJoCo's nominal model; the
+    # batched regressor path is checked in test_afismc_do_batched_regressor_equals_plain.
     for k in range(60):
         obs = random_obs(rng)
         u, _ = c.predict(obs)
@@ -262,3 +263,19 @@ def test_closed_loop_tracks_in_normal_operation(name):
         done = term or trunc
     assert not term
     assert np.sqrt(np.mean(np.square(errs), axis=0)).max() < 0.05
+
+
+def test_afismc_do_batched_regressor_equals_plain():
+    # A batch above NominalModel.MUJOCO_BATCH_MAX takes the trigonometric-regressor path;
+    # each env of the batch must follow the plain one-env reference (MuJoCo calls).
+    from controllers.nominal import NominalModel
+
+    batch = NominalModel.MUJOCO_BATCH_MAX + 2
+    c = make("afismc_do")
+    refs = [AFISMCDOReference(make("afismc_do")) for _ in range(batch)]
+    rng = np.random.default_rng(4)
+    for k in range(40):
+        obs = np.stack([random_obs(rng) for _ in range(batch)])
+        u, _ = c.predict(obs)
+        for i, ref in enumerate(refs):
+            np.testing.assert_allclose(u[i], ref.step(obs[i]), rtol=1e-10, atol=1e-9)

@@ -80,7 +80,7 @@ def test_registered_ids_and_their_effects():
     """Puma560-v0: friction (68) + load (69); Puma560Fault-v0: the same + the faults (71)."""
     normal = gym.make("Puma560-v0").unwrapped.effect_specs()
     fault = gym.make("Puma560Fault-v0").unwrapped.effect_specs()
-    assert normal["friction"]["type"] == "paper" and fault["friction"] == normal["friction"]
+    assert normal["friction"]["type"] == "paper_friction" and fault["friction"] == normal["friction"]
     assert [d["type"] for d in normal["disturbances"]] == ["paper_load"] == [d["type"] for d in fault["disturbances"]]
     assert normal["faults"] == []
     # (71): phi_1 on joint 1 from 20 s; Gamma_2 = 0.15 (-0.85 tau_2) and Gamma_3 = 0.7 (-0.3 tau_3) from 30 s

@@ -179,3 +179,15 @@ def test_disturbance_wrapper_equals_make_kwarg(run_env):
     b = run_env(DisturbanceWrapper(make(), disturbances=[spec]), [ACTION] * 20)
     for ra, rb in zip(a, b):
         np.testing.assert_array_equal(ra["obs"], rb["obs"])
+
+
+def test_effect_specs_rebuild_the_same_effects():
+    # effect_specs() must be accepted back by gym.make (the "re-run it" promise of the sweeps)
+    import envs  # noqa: F401
+
+    env = gym.make("Puma560Fault-v0", duration=0.01, friction="toolbox",
+                   disturbances=[{"type": "paper_friction"}, {"type": "sine", "joint": 1, "amplitude": 1.0, "frequency": 1.0}])
+    specs = env.unwrapped.effect_specs()
+    again = gym.make("Puma560-v0", duration=0.01, friction=specs["friction"], disturbances=specs["disturbances"],
+                     faults=specs["faults"])
+    assert again.unwrapped.effect_specs() == specs
