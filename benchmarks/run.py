@@ -55,6 +55,7 @@ def run_one(policy: str, env_id: str, *, params: str = "paper", env_kwargs: dict
     if duration is not None and not (isinstance(duration, (int, float)) and duration > 0):
         raise ValueError(f"duration must be a positive number of seconds, found {duration!r}")
     env = make_env(env_id, env_kwargs or {}, duration=duration)
+    requested = float(env.unwrapped.duration)  # the episode length asked for (the env's default if None)
     try:
         pol = load_policy(policy, env, params=params)
         result = evaluate(pol, env, seed=seed, progress=progress, policy_name=policy, record=False)
@@ -67,7 +68,8 @@ def run_one(policy: str, env_id: str, *, params: str = "paper", env_kwargs: dict
         "env": env_id,
         "env_kwargs": io.to_jsonable(env_kwargs or {}),
         "seed": seed,
-        "duration": m["duration_s"],
+        "duration": requested,
+        "simulated_s": m["duration_s"],  # shorter than duration when the run diverged
         "rmse": m["rmse"],
         "max_abs_error": m["max_abs_error"],
         "rms_torque": m["rms_torque"],
