@@ -387,12 +387,9 @@ class Puma560Env(EffectHost, gym.Env):
         q_d, qd_d, qdd_d = self.reference(t)
         diverged = self._diverged(qpos, qvel, t)
         if diverged:  # the last finite observation, and the error it shows
-            obs = self._last_obs.copy()
-            qpos = obs[:n].tolist()
-            q_d = obs[2 * n : 3 * n].tolist()
-        else:
-            obs = np.array(qpos + qvel + q_d + qd_d + qdd_d)
-            self._last_obs = obs
+            last = self._last_obs
+            qpos = last[:n].tolist()
+            q_d = last[2 * n : 3 * n].tolist()
         e = [a - b for a, b in zip(qpos, q_d)]
         err2 = 0.0
         torque_cost = 0.0
@@ -405,21 +402,26 @@ class Puma560Env(EffectHost, gym.Env):
         # gamma(t) at the start of the control interval: the time the fault torques of
         # this step were evaluated (the first physics sub-step's).
         profile = self._fault_profile(t - self.control_dt) if faults else zeros
-        # One array for all per-joint info, sliced into fresh views: one allocation per step.
-        buf = np.array(e + tau_cmd + tau + [a - b for a, b in zip(tau, tau_cmd)] + fr
-                       + [a - b for a, b in zip(ext, fr)] + profile)
-        if diverged:  # the torques of a blown-up step may be NaN; info stays finite too
-            np.nan_to_num(buf, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        # One allocation per step: the observation and the per-joint info arrays are rows
+        # of one fresh (12, n) array (nothing is shared with the previous step's).
+        per_joint = e + tau_cmd + tau + [a - b for a, b in zip(tau, tau_cmd)] + fr + [a - b for a, b in zip(ext, fr)] + profile
+        if diverged:
+            rows = np.array(self._last_obs.tolist() + per_joint).reshape(12, n)
+            np.nan_to_num(rows, copy=False, nan=0.0, posinf=0.0, neginf=0.0)  # NaN torques of a blow-up
+        else:
+            rows = np.array(qpos + qvel + q_d + qd_d + qdd_d + per_joint).reshape(12, n)
+        obs = rows[:5].reshape(5 * n)
+        self._last_obs = obs
         info = {
             "t": t,
-            "tracking_error": buf[0:n],
-            "commanded_torque": buf[n : 2 * n],
-            "applied_torque": buf[2 * n : 3 * n],
-            "fault_torque": buf[3 * n : 4 * n],
-            "friction_torque": buf[4 * n : 5 * n],
-            "disturbance_torque": buf[5 * n : 6 * n],
-            "fault_profile": buf[6 * n : 7 * n],
-            "fault_active": buf[6 * n : 7 * n] > 0.0,
+            "tracking_error": rows[5],
+            "commanded_torque": rows[6],
+            "applied_torque": rows[7],
+            "fault_torque": rows[8],
+            "friction_torque": rows[9],
+            "disturbance_torque": rows[10],
+            "fault_profile": rows[11],
+            "fault_active": rows[11] > 0.0,
             "action_clipped": n_clipped,
             "diverged": diverged,
             "reward_tracking": r_track,
@@ -502,11 +504,9 @@ class Puma560Env(EffectHost, gym.Env):
         vmax = self.divergence_velocity
         if not (-vmax < min(qvel) and max(qvel) < vmax):  # NaN compares False
             return True
-        total = sum(qpos)
-        if total != total:
-            return True
-        for x, lo, hi in zip(qpos, self._q_lo, self._q_hi):
-            if not lo < x < hi:
+        lo, hi = self._q_lo, self._q_hi
+        for i, x in enumerate(qpos):
+            if not lo[i] < x < hi[i]:  # NaN compares False
                 return True
         return False
 
