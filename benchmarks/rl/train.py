@@ -116,35 +116,17 @@ def _merge_wrappers(base: Any, over: Any) -> list[dict[str, Any]]:
 
 
 def rollout_rmse(policy: Any, env_id: str, *, duration: float = 40.0, seed: int = 0) -> dict[str, Any]:
-    """Run ``policy.predict`` at every env step of ``gym.make(env_id, duration=duration)``.
+    """One episode of ``policy`` on ``gym.make(env_id, duration=duration)`` through
+    :func:`benchmarks.evaluate.evaluate`, the loop of the controllers' benchmark.
 
     Returns ``{"rmse": per-joint RMSE (rad), "mean_rmse", "diverged", "steps"}``; a
     diverged run's RMSE covers the steps before the divergence.
     """
-    import gymnasium as gym
+    from benchmarks.evaluate import evaluate
+    from benchmarks.metrics import episode_metrics
 
-    import envs  # noqa: F401
-
-    env = gym.make(env_id, duration=duration)
-    obs, _ = env.reset(seed=seed)
-    sq = np.zeros(env.unwrapped.active_joints)
-    steps = 0
-    start = True
-    diverged = False
-    while True:
-        action, _ = policy.predict(obs, episode_start=np.array([start]), deterministic=True)
-        start = False
-        obs, _, terminated, truncated, info = env.step(action)
-        if info["diverged"]:
-            diverged = True
-            break
-        sq += info["tracking_error"] ** 2
-        steps += 1
-        if terminated or truncated:
-            break
-    env.close()
-    rmse = np.sqrt(sq / max(steps, 1))
-    return {"rmse": rmse.tolist(), "mean_rmse": float(rmse.mean()), "diverged": diverged, "steps": steps}
+    m = episode_metrics(evaluate(policy, env_id, env_kwargs={}, duration=duration, seed=seed, record=False))
+    return {"rmse": m["rmse"], "mean_rmse": float(m["rmse_mean"]), "diverged": m["diverged"], "steps": m["steps"]}
 
 
 def evaluate_paper_scenarios(policy: Any, *, duration: float = 40.0,
@@ -339,7 +321,7 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
             "scenario_distribution": envs.ScenarioSampler(distribution).distribution,
             "training_episode_s": float(env_kwargs.get("duration", 40.0)),
             "versions": versions(),
-            "evaluation": {"duration_s": eval_duration, "loop": "benchmarks.rl.train.rollout_rmse (seed 0)",
+            "evaluation": {"duration_s": eval_duration, "loop": "benchmarks.evaluate.evaluate (seed 0)",
                            "scenarios": results, **(extra or {})},
             "stopped_by_wall_time": bool(eval_cb.stopped_by_wall),
             "training_curve": curve, "zip_sha256": sha256_file(zip_path), "selection": selection,
@@ -395,7 +377,7 @@ def refresh_evaluation(zip_path: str | Path, *, duration: float = 40.0) -> dict[
     results = evaluate_paper_scenarios(load_rl_policy(path), duration=duration)
     meta["evaluation"]["scenarios"] = results
     meta["evaluation"]["duration_s"] = duration
-    meta["evaluation"]["loop"] = "benchmarks.rl.train.rollout_rmse (seed 0)"
+    meta["evaluation"]["loop"] = "benchmarks.evaluate.evaluate (seed 0)"
     meta["evaluation"]["refreshed_from_zip"] = True
     if meta["training_curve"] and meta["training_curve"][-1]["timesteps"] == meta["timesteps"]:
         meta["training_curve"][-1]["mean_rmse"] = {k: v["mean_rmse"] for k, v in results.items()}
