@@ -36,6 +36,16 @@ LABEL = {"ctc": "CTC", "pid": "PID", "nftsmc": "NFTSMC", "afismc_do": "AFISMC-DO
          "fismc_do": "FISMC-DO", "pid_joint": "PID (joint)"}
 
 
+#: colours of the RL rows, distinct from the controllers' (dashed lines in the error figures)
+RL_COLORS = ("tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+
+
+def _color(policy: str, rl_policies: list[str]) -> str | None:
+    if policy in rl_policies:
+        return RL_COLORS[rl_policies.index(policy) % len(RL_COLORS)]
+    return COLORS.get(policy)
+
+
 def _save(fig, path: Path) -> None:
     from .io import atomic_path
 
@@ -132,7 +142,8 @@ def draw_all(folder: str | Path, *, rows: list[dict], traces: dict, params: str,
         for p in avail:
             x = tr(scen, p)
             for j in range(3):
-                axes[j].plot(x["t"], x["e"][:, j], lw=0.8, color=COLORS.get(p), label=LABEL.get(p, p))
+                axes[j].plot(x["t"], x["e"][:, j], lw=0.8, color=_color(p, rl_policies), label=LABEL.get(p, p),
+                             ls="--" if p in rl_policies else "-")
         for j in range(3):
             axes[j].set_ylabel(f"e{j + 1} (rad)")
             axes[j].set_yscale("symlog", linthresh=1e-4)
