@@ -22,7 +22,6 @@ fig_mechanism_gain_fault.png   gain-fault sweep (only when that evidence run exi
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -47,13 +46,9 @@ def _color(policy: str, rl_policies: list[str]) -> str | None:
 
 
 def _save(fig, path: Path) -> None:
-    from .io import atomic_path
+    from .io import atomic_savefig
 
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
+    atomic_savefig(fig, path, dpi=110)
 
 
 def _onsets(ax, onsets):

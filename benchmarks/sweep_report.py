@@ -123,7 +123,7 @@ def _figures(rows: Sequence[Mapping[str, Any]], policies: Sequence[str], duratio
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from benchmarks.io import atomic_path
+    from benchmarks.io import atomic_savefig
 
     paths = []
     by_policy = {p: [r["rmse_mean"] for r in rows if r["policy"] == p and not r["diverged"]] for p in policies}
@@ -139,11 +139,7 @@ def _figures(rows: Sequence[Mapping[str, Any]], policies: Sequence[str], duratio
             ax.annotate(f"{nd} diverged", (i + 1, 1.0), xycoords=("data", "axes fraction"), ha="center", va="bottom",
                         fontsize=8, color="tab:red")
     fig.tight_layout()
-    path = fig_dir / "rmse_box.png"
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    paths.append(path)
+    paths.append(atomic_savefig(fig, fig_dir / "rmse_box.png"))
 
     points: dict[str, dict[str, list[tuple[float, float]]]] = {}
     for r in rows:
@@ -173,11 +169,7 @@ def _figures(rows: Sequence[Mapping[str, Any]], policies: Sequence[str], duratio
         axes.flat[0].legend(fontsize=8)
         fig.suptitle("RMSE against fault magnitude, per fault type (one point per fault of a run)")
         fig.tight_layout()
-        path = fig_dir / "rmse_vs_magnitude.png"
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=120)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(atomic_savefig(fig, fig_dir / "rmse_vs_magnitude.png"))
     return paths
 
 

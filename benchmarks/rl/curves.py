@@ -34,7 +34,7 @@ def plot_training_curves(policy_jsons: Sequence[str | Path], out: str | Path) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from benchmarks.io import atomic_path
+    from benchmarks.io import atomic_savefig
 
     metas = [json.loads(Path(p).read_text()) for p in policy_jsons]
     if not metas:
@@ -60,8 +60,4 @@ def plot_training_curves(policy_jsons: Sequence[str | Path], out: str | Path) ->
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    out = Path(out)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return out
+    return atomic_savefig(fig, out)
