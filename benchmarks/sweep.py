@@ -421,11 +421,26 @@ WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THRE
 _forkserver_ours = False
 
 
-def _worker_init() -> None:
+def _worker_init(counter=None, workers: int = 1) -> None:
+    """Per worker process: one torch thread and, where the OS allows, a core of its own.
+
+    ``counter`` (a shared ``multiprocessing.Value``) numbers the workers 0, 1, ...; when
+    there are no more workers than usable cores, worker ``i`` is pinned to the ``i``-th.
+    Measured on this 2-core VM with two CPU-bound processes: unpinned, each got about
+    89 % of a core (the scheduler moves and interleaves them); pinned, about 98 %.
+    """
     import sys
 
     if "torch" in sys.modules:
         sys.modules["torch"].set_num_threads(1)
+    if counter is not None and hasattr(os, "sched_setaffinity"):
+        with counter.get_lock():
+            index = counter.value
+            counter.value += 1
+        cpus = sorted(os.sched_getaffinity(0))
+        if workers <= len(cpus):
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(0, {cpus[index % len(cpus)]})
 
 
 @contextlib.contextmanager
@@ -465,12 +480,35 @@ def _local_context():
     return mp.get_context("spawn")
 
 
+#: Relative cost of a closed-loop step per policy, for scheduling only (never for results):
+#: the single-env ``predict`` cost in µs from ``puma560 perf``, rounded.  A policy not listed
+#: (a trained SB3 model: a network forward pass per step) counts as the most expensive.
+RELATIVE_STEP_COST = {"pid_joint": 12, "pid": 25, "ctc": 25, "nftsmc": 45, "ismc": 40, "fismc": 80,
+                      "fismc_do": 90, "afismc_do": 100}
+
+
+def _longest_first(tasks: list[dict]) -> list[dict]:
+    """``tasks`` in descending order of their expected cost (stable for ties).
+
+    Longest-processing-time-first scheduling: with the long tasks started first, the
+    workers run out of work at nearly the same time instead of one of them finishing a
+    long task alone at the end.  The order of the rows in ``results.csv`` is the order
+    of completion in any case; nothing else depends on it.
+    """
+    top = max(RELATIVE_STEP_COST.values()) * 2
+    return sorted(tasks, key=lambda t: -t["duration"] * RELATIVE_STEP_COST.get(t["policy"], top))
+
+
 def _run_local(tasks: list[dict], workers: int, on_row) -> None:
     """Run ``tasks`` on a pool of ``workers`` processes (also for 1: the same process set-up)."""
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+    tasks = _longest_first(tasks)
+
     with _worker_environment():
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=_local_context(), initializer=_worker_init)
+        ctx = _local_context()
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                   initargs=(ctx.Value("i", 0), workers))
         try:
             # At most 2 tasks per worker queued: an interruption loses only those in flight.
             pending: set = set()
@@ -512,7 +550,7 @@ def _run_ray(tasks: list[dict], workers: int, address: str | None, on_row) -> No
         started = True
     try:
         remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
-        pending = [remote.remote(t) for t in tasks]
+        pending = [remote.remote(t) for t in _longest_first(tasks)]
         try:
             while pending:
                 done, pending = ray.wait(pending, num_returns=1)
