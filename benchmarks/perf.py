@@ -1,9 +1,12 @@
 """``puma560 perf``: speed, measured as ratios to a bare ``mujoco.mj_step`` in the same run.
 
 This machine (and most CI machines) is noisy, so absolute rates mean little;
-every figure here is divided by the bare ``mj_step`` rate of the same model,
-measured in the same process just before.  Each rate is the best of
-``repeats`` timed blocks (the least disturbed one).
+every figure here is divided by the bare ``mj_step`` rate of the envs' own
+model (3 joints, joint limits off), measured in the same process.  The env-step and
+closed-loop figures time a bare block right before each of their own blocks and
+divide best by best (their ``bare_steps_per_s``); the ``predict`` costs use the bare
+rate measured at the start.  Each rate is the best of ``repeats`` timed blocks (the
+least disturbed one).
 
 Figures:
 
@@ -41,12 +44,20 @@ def _best_rate(fn, n: int, repeats: int) -> float:
     return n / best
 
 
-def _bare_rate(n: int, repeats: int) -> float:
+def _bare_stepper():
+    """``run(k)``: k bare ``mj_step`` calls on the paper envs' own model.
+
+    The model is the envs' (3 joints, joint limits off, as ``Puma560-v0`` and
+    ``Puma560Fault-v0`` build it), so no constraint is ever active and a step costs what
+    the env's physics step costs.  (With the limits on, the arm falls from ``q = 0`` onto
+    a stop and every step runs the constraint solver, about 1.5-2x slower: the reference
+    ``puma560 perf`` used until 2026-12-14, which flattered every ratio below.)
+    """
     import mujoco
 
     import envs
 
-    model = envs.load_model(3)
+    model = envs.load_model(3, joint_limits=False)
     data = mujoco.MjData(model)
     step = mujoco.mj_step
 
@@ -55,7 +66,30 @@ def _bare_rate(n: int, repeats: int) -> float:
         for _ in range(k):
             step(model, data)
 
-    return _best_rate(run, n, repeats)
+    return run
+
+
+def _bare_rate(n: int, repeats: int) -> float:
+    return _best_rate(_bare_stepper(), n, repeats)
+
+
+def _paired_rates(fn, n: int, repeats: int, bare_n: int | None = None) -> tuple[float, float]:
+    """Best rates of ``fn(n)`` and of bare ``mj_step``, in alternating blocks.
+
+    Each repeat times a bare block right before the target's block, so both best rates
+    come from the same minutes of a machine whose speed drifts (their ratio is the figure).
+    """
+    bare_run = _bare_stepper()
+    bare_n = bare_n or n
+    best_t = best_b = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        bare_run(bare_n)
+        t1 = time.perf_counter()
+        fn(n)
+        t2 = time.perf_counter()
+        best_b, best_t = min(best_b, t1 - t0), min(best_t, t2 - t1)
+    return n / best_t, bare_n / best_b
 
 
 def _recorded_actions(env_id: str, n: int) -> np.ndarray:
@@ -78,7 +112,8 @@ def _recorded_actions(env_id: str, n: int) -> np.ndarray:
     return actions
 
 
-def _env_rate(env_id: str, actions: np.ndarray, repeats: int, unwrapped: bool) -> float:
+def _env_rate(env_id: str, actions: np.ndarray, repeats: int, unwrapped: bool) -> tuple[float, float]:
+    """(env.step rate, paired bare rate)."""
     import gymnasium as gym
 
     env = gym.make(env_id, duration=len(actions) * 1e-3 + 1.0)
@@ -90,9 +125,9 @@ def _env_rate(env_id: str, actions: np.ndarray, repeats: int, unwrapped: bool) -
         for a in actions[:k]:
             step(a)
 
-    rate = _best_rate(run, len(actions), repeats)
+    rates = _paired_rates(run, len(actions), repeats)
     env.close()
-    return rate
+    return rates
 
 
 def _predict_costs(names, n_calls: int, repeats: int, batch: int = 64) -> dict[str, dict[str, float]]:
@@ -127,7 +162,8 @@ def _predict_costs(names, n_calls: int, repeats: int, batch: int = 64) -> dict[s
     return out
 
 
-def _closed_loop_rate(name: str, env_id: str, n: int, repeats: int) -> float:
+def _closed_loop_rate(name: str, env_id: str, n: int, repeats: int) -> tuple[float, float]:
+    """(closed-loop steps/s, paired bare rate)."""
     import gymnasium as gym
 
     import controllers
@@ -143,9 +179,9 @@ def _closed_loop_rate(name: str, env_id: str, n: int, repeats: int) -> float:
             obs, _, term, trunc, _ = step(a)
             a, _ = predict(obs)
 
-    rate = _best_rate(run, n, repeats)
+    rates = _paired_rates(run, n, repeats)
     env.close()
-    return rate
+    return rates
 
 
 def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, sweep: bool = False) -> dict[str, Any]:
@@ -158,24 +194,25 @@ def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, s
     for env_id in ("Puma560-v0", "Puma560Fault-v0"):
         actions = _recorded_actions(env_id, steps)
         for unwrapped in (False, True):
-            rate = _env_rate(env_id, actions, repeats, unwrapped)
+            rate, bare_here = _env_rate(env_id, actions, repeats, unwrapped)
             key = f"{env_id}{' (unwrapped)' if unwrapped else ''}"
-            envs_out[key] = {"steps_per_s": rate, "ratio_to_bare": rate / bare}
+            envs_out[key] = {"steps_per_s": rate, "bare_steps_per_s": bare_here, "ratio_to_bare": rate / bare_here}
     result["env_step"] = envs_out
     names = controllers_to_time or [n for n in controllers.available()]
     result["predict"] = {
         name: {**c, "single_ratio_to_bare_step": c["single_us"] * 1e-6 * bare}
         for name, c in _predict_costs(names, max(steps // 10, 200), repeats).items()
     }
-    loop = _closed_loop_rate("afismc_do", "Puma560Fault-v0", steps, repeats)
-    result["closed_loop"] = {"afismc_do on Puma560Fault-v0": {"steps_per_s": loop, "ratio_to_bare": loop / bare}}
+    loop, bare_loop = _closed_loop_rate("afismc_do", "Puma560Fault-v0", steps, repeats)
+    result["closed_loop"] = {"afismc_do on Puma560Fault-v0": {"steps_per_s": loop, "bare_steps_per_s": bare_loop,
+                                                              "ratio_to_bare": loop / bare_loop}}
     if sweep:
         from benchmarks.sweep import sweep_throughput
 
         result["sweep"] = sweep_throughput()
     result["targets"] = {
         "env_step_fault >= 25% of bare": envs_out["Puma560Fault-v0"]["ratio_to_bare"] >= 0.25,
-        "afismc_do closed loop >= 5% of bare": loop / bare >= 0.05,
+        "afismc_do closed loop >= 5% of bare": loop / bare_loop >= 0.05,
         "batched64 predict <= 4x single (afismc_do)": result["predict"].get("afismc_do", {}).get(
             "batched_over_single", float("inf")) <= 4.0,
     }
@@ -185,9 +222,9 @@ def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, s
 def format_table(result: dict[str, Any]) -> str:
     bare = result["bare_mj_step_per_s"]
     lines = [f"bare mujoco.mj_step (3-joint PUMA 560): {bare:,.0f} steps/s  (ratio 1.000)", ""]
-    lines.append(f"{'env.step':<38} {'steps/s':>12} {'ratio':>8}")
+    lines.append(f"{'env.step':<38} {'steps/s':>12} {'bare':>10} {'ratio':>8}")
     for key, v in result["env_step"].items():
-        lines.append(f"{key:<38} {v['steps_per_s']:>12,.0f} {v['ratio_to_bare']:>8.3f}")
+        lines.append(f"{key:<38} {v['steps_per_s']:>12,.0f} {v['bare_steps_per_s']:>10,.0f} {v['ratio_to_bare']:>8.3f}")
     lines.append("")
     lines.append(f"{'predict (per call)':<20} {'single us':>10} {'x bare step':>12} {'batch64 us':>11} {'batch/single':>13}")
     for name, v in result["predict"].items():
@@ -195,7 +232,8 @@ def format_table(result: dict[str, Any]) -> str:
                      f"{v['batched64_us']:>11.1f} {v['batched_over_single']:>13.2f}")
     lines.append("")
     for key, v in result["closed_loop"].items():
-        lines.append(f"closed loop {key}: {v['steps_per_s']:,.0f} steps/s, ratio {v['ratio_to_bare']:.3f}")
+        lines.append(f"closed loop {key}: {v['steps_per_s']:,.0f} steps/s against bare "
+                     f"{v['bare_steps_per_s']:,.0f}, ratio {v['ratio_to_bare']:.3f}")
     if "sweep" in result:
         lines.append(f"sweep: {json.dumps(result['sweep'])}")
     lines.append("")
