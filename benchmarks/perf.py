@@ -12,11 +12,13 @@ Figures:
 
 * ``mj_step``: bare physics steps/s of the 3-joint model (the reference, ratio 1);
 * ``env.step`` of ``Puma560-v0`` and ``Puma560Fault-v0`` with all their effects,
-  through ``gym.make`` (the user's view) and on ``env.unwrapped`` (target: the
-  full ``Puma560Fault-v0`` ``env.step`` at >= 25 % of the bare rate);
+  through ``gym.make`` (the user's view) and on ``env.unwrapped``, replaying the
+  torques of a CTC run from t = 30 s on, where all the faults (71) are active (target:
+  the full ``Puma560Fault-v0`` ``env.step`` at >= 25 % of the bare rate);
 * ``predict`` per call of every controller, single-env and batched over 64 envs
   (target: batched <= 4x single);
-* the closed loop of AFISMC-DO on ``Puma560Fault-v0`` (target >= 5 %);
+* the closed loop of AFISMC-DO (Table I) on ``Puma560Fault-v0`` from t = 0, before
+  the faults (with Table I it diverges at 39.3 s under them; target >= 5 %);
 * the sweep's multi-process throughput against one process, when asked (``--sweep``).
 """
 
@@ -73,16 +75,19 @@ def _bare_rate(n: int, repeats: int) -> float:
     return _best_rate(_bare_stepper(), n, repeats)
 
 
-def _paired_rates(fn, n: int, repeats: int, bare_n: int | None = None) -> tuple[float, float]:
+def _paired_rates(fn, n: int, repeats: int, bare_n: int | None = None, setup=None) -> tuple[float, float]:
     """Best rates of ``fn(n)`` and of bare ``mj_step``, in alternating blocks.
 
     Each repeat times a bare block right before the target's block, so both best rates
     come from the same minutes of a machine whose speed drifts (their ratio is the figure).
+    ``setup()``, if given, runs untimed before each block.
     """
     bare_run = _bare_stepper()
     bare_n = bare_n or n
     best_t = best_b = float("inf")
     for _ in range(repeats):
+        if setup is not None:
+            setup()
         t0 = time.perf_counter()
         bare_run(bare_n)
         t1 = time.perf_counter()
@@ -112,20 +117,31 @@ def _recorded_actions(env_id: str, n: int) -> np.ndarray:
     return actions
 
 
-def _env_rate(env_id: str, actions: np.ndarray, repeats: int, unwrapped: bool) -> tuple[float, float]:
-    """(env.step rate, paired bare rate)."""
+#: The env-step figures are timed from this simulated time on, reached by an untimed
+#: replay: at 30 s every fault of (71) is active (phi_1 from 20 s, the gain faults from 30 s).
+ENV_WINDOW_START_S = 30.0
+
+
+def _env_rate(env_id: str, actions: np.ndarray, repeats: int, unwrapped: bool, warm: int) -> tuple[float, float]:
+    """(env.step rate over ``actions[warm:]``, paired bare rate)."""
     import gymnasium as gym
 
     env = gym.make(env_id, duration=len(actions) * 1e-3 + 1.0)
     target = env.unwrapped if unwrapped else env
+    timed = actions[warm:]
 
-    def run(k):
+    def setup():
         target.reset(seed=0)
         step = target.step
-        for a in actions[:k]:
+        for a in actions[:warm]:
             step(a)
 
-    rates = _paired_rates(run, len(actions), repeats)
+    def run(k):
+        step = target.step
+        for a in timed[:k]:
+            step(a)
+
+    rates = _paired_rates(run, len(timed), repeats, setup=setup)
     env.close()
     return rates
 
@@ -191,10 +207,11 @@ def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, s
     bare = _bare_rate(steps * 5, repeats)
     result: dict[str, Any] = {"bare_mj_step_per_s": bare, "steps": steps, "repeats": repeats}
     envs_out = {}
+    warm = int(round(ENV_WINDOW_START_S / 1e-3))
     for env_id in ("Puma560-v0", "Puma560Fault-v0"):
-        actions = _recorded_actions(env_id, steps)
+        actions = _recorded_actions(env_id, warm + steps)
         for unwrapped in (False, True):
-            rate, bare_here = _env_rate(env_id, actions, repeats, unwrapped)
+            rate, bare_here = _env_rate(env_id, actions, repeats, unwrapped, warm)
             key = f"{env_id}{' (unwrapped)' if unwrapped else ''}"
             envs_out[key] = {"steps_per_s": rate, "bare_steps_per_s": bare_here, "ratio_to_bare": rate / bare_here}
     result["env_step"] = envs_out

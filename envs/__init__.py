@@ -65,5 +65,10 @@ ENV_IDS = {
 
 for _id, _kwargs in ENV_IDS.items():
     if _id not in registry:
-        # No max_episode_steps: the env truncates itself at `duration`.
-        register(id=_id, entry_point="envs.puma560_env:Puma560Env", kwargs=dict(_kwargs))
+        # No max_episode_steps: the env truncates itself at `duration`.  No OrderEnforcing
+        # and no PassiveEnvChecker: the env raises ResetNeeded itself, and gymnasium's
+        # check_env passes on it (tests/envs/test_env.py); the two pass-through wrappers
+        # cost about 0.5 us per step, a sixth of a bare mj_step here.  gym.make(...,
+        # disable_env_checker=False) still adds the checker.
+        register(id=_id, entry_point="envs.puma560_env:Puma560Env", kwargs=dict(_kwargs),
+                 order_enforce=False, disable_env_checker=True)

@@ -76,6 +76,7 @@ class EffectHost:
         if model is not None:
             model.bind(self._n_effect_joints)
         self._friction = model
+        self._on_effects_changed()
 
     def add_effect(self, effect: Any) -> Any:
         """Install a fault or disturbance (object or spec dict); returns the effect object.
@@ -96,6 +97,7 @@ class EffectHost:
             self._faults.append(effect)
         else:
             raise ValueError(f"an effect must be an ActuatorFault, a Disturbance or a spec dict, got {effect!r}")
+        self._on_effects_changed()
         return effect
 
     def remove_effect(self, effect: Any) -> None:
@@ -106,6 +108,7 @@ class EffectHost:
                     del group[i]
                     if group is self._payloads:
                         self._on_payloads_changed()
+                    self._on_effects_changed()
                     return
         raise ValueError(f"{effect!r} is not installed on this env")
 
@@ -118,6 +121,9 @@ class EffectHost:
         }
 
     # -- used by the subclass -----------------------------------------------------
+
+    def _on_effects_changed(self) -> None:
+        """Hook: an effect was added or removed, or the friction replaced."""
 
     def _on_payloads_changed(self) -> None:
         """Hook: the subclass re-applies its plant model when payloads change."""

@@ -15,6 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .effects import paper_disturbances, paper_faults
+from .fast_step import make_fast_step
 from .host import EffectHost
 from .model import JOINT_LIMITS, JOINT_NAMES, load_model
 from .reference import make_reference
@@ -253,6 +254,7 @@ class Puma560Env(EffectHost, gym.Env):
         # -- plant
         self.model = load_model(n, timestep=self.physics_dt, joint_limits=self.joint_limits)
         self.data = mujoco.MjData(self.model)
+        self._step_impl = Puma560Env._step_generic  # replaced by _on_effects_changed
         if camera is not None and mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             raise ValueError(f"camera must be a camera of the model or None, got {camera!r}")
         self.camera = camera
@@ -302,6 +304,7 @@ class Puma560Env(EffectHost, gym.Env):
         self._zeros = [0.0] * n
         self._divergence_reward = -self.tracking_weight * 10.0 * n
         self._time_tolerance = 0.5 * self.physics_dt
+        self._bind_data()
 
         self._renderer: mujoco.Renderer | None = None
         self._step_count = 0
@@ -338,9 +341,13 @@ class Puma560Env(EffectHost, gym.Env):
         return obs, info
 
     def step(self, action):
+        # One physics sub-step per control period (the default): the unrolled step of
+        # envs.fast_step, bit-identical to _step_generic; otherwise the generic one.
+        return self._step_impl(self, action)
+
+    def _step_generic(self, action):
         if self._last_obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        n = self.active_joints
         tau_cmd, n_clipped = self._check_action(action)
         m, d = self.model, self.data
         faults, disturbances, friction = self._faults, self._disturbances, self._friction
@@ -381,11 +388,18 @@ class Puma560Env(EffectHost, gym.Env):
                     tau, fr, ext = ([x / n_sub for x in acc] for acc in sums)
         self._step_count += 1
         t = self._step_count * self.control_dt
+        return self._finish_step(tau_cmd, n_clipped, tau, fr, ext, t)
 
-        qpos = d.qpos.tolist()
-        qvel = d.qvel.tolist()
+    def _finish_step(self, tau_cmd: list[float], n_clipped: int, tau: list[float], fr: list[float],
+                     ext: list[float], t: float, diverged: bool | None = None):
+        """Observation, reward and info after the physics of a step (``diverged``: if known)."""
+        n = self.active_joints
+        faults, zeros = self._faults, self._zeros
+        qpos = self._qpos.tolist()
+        qvel = self._qvel.tolist()
         q_d, qd_d, qdd_d = self.reference(t)
-        diverged = self._diverged(qpos, qvel, t)
+        if diverged is None:
+            diverged = self._diverged(qpos, qvel, t)
         if diverged:  # the last finite observation, and the error it shows
             last = self._last_obs
             qpos = last[:n].tolist()
@@ -460,18 +474,29 @@ class Puma560Env(EffectHost, gym.Env):
         if type(action) is np.ndarray and action.shape == (n,):
             values = action.tolist()
         else:
-            try:
-                arr = np.asarray(action, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ValueError(f"action must be {n} numbers (N*m), got {action!r}") from None
-            if arr.shape != (n,):
-                raise ValueError(f"Action dimension mismatch. Expected ({n},), found {arr.shape}")
-            values = arr.tolist()
+            values = self._action_values(action)
+        if -self._hi_min <= min(values) and max(values) <= self._hi_min:  # False for NaN
+            return values, 0
+        return self._clip_values(values)
+
+    def _action_values(self, action) -> list[float]:
+        """A non-ndarray (or mis-shaped) action as a list of ``n`` floats, or ValueError."""
+        n = self.active_joints
+        try:
+            arr = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be {n} numbers (N*m), got {action!r}") from None
+        if arr.shape != (n,):
+            raise ValueError(f"Action dimension mismatch. Expected ({n},), found {arr.shape}")
+        return arr.tolist()
+
+    def _clip_values(self, values: list[float]) -> tuple[list[float], int]:
+        """``values`` clipped to the action limits and how many were clipped; ValueError if
+        any is NaN or infinite."""
+        values = [float(x) for x in values]
         total = sum(values)
         if total != total or total in (math.inf, -math.inf):
-            raise ValueError(f"action must be finite (N*m), got {action!r}")
-        if -self._hi_min <= min(values) and max(values) <= self._hi_min:
-            return values, 0
+            raise ValueError(f"action must be finite (N*m), got {values!r}")
         clipped = 0
         for i, (x, h) in enumerate(zip(values, self._hi)):
             if x > h:
@@ -528,6 +553,35 @@ class Puma560Env(EffectHost, gym.Env):
         m.body_inertia[self._flange] = inertia
         m.body_iquat[self._flange] = iquat
         m.body_sameframe[self._flange] = sameframe
+
+    #: Attributes derived from ``self.data`` and the effects, rebuilt after unpickling.
+    _DERIVED = ("_qpos", "_qvel", "_qfrc", "_fast_constants", "_step_impl")
+
+    def _bind_data(self) -> None:
+        # Views into self.data (a `data.qpos` access builds a new view every time) and the
+        # values fixed at construction, which the generated step reads in one go.
+        self._qpos, self._qvel, self._qfrc = self.data.qpos, self.data.qvel, self.data.qfrc_applied
+        self._fast_constants = (self._hi, self._q_lo, self._q_hi, self._time_tolerance, self._torque_scale,
+                                self.model, self.data, self._qpos, self._qvel, self._qfrc, self.control_dt,
+                                self.max_steps)
+        self._on_effects_changed()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        for key in self._DERIVED:
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._step_impl = Puma560Env._step_generic
+        self._bind_data()
+
+    def _on_effects_changed(self) -> None:
+        # With one physics sub-step per control period, step() runs a step generated for
+        # the installed effects (envs.fast_step); it is regenerated whenever they change.
+        if self.n_substeps == 1:
+            self._step_impl = make_fast_step(self)
 
     def _on_payloads_changed(self) -> None:
         self._payload_pending = sorted(self._payloads, key=lambda p: p.onset)
