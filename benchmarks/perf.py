@@ -25,7 +25,9 @@ Figures:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import time
 from typing import Any
 
@@ -200,8 +202,52 @@ def _closed_loop_rate(name: str, env_id: str, n: int, repeats: int) -> tuple[flo
     return rates
 
 
+@contextlib.contextmanager
+def _one_core():
+    """Run the single-process figures pinned to one core (where the OS allows), then restore.
+
+    Unpinned, the scheduler moves the process between the cores, and the ratios of one
+    run spread by about +-10 % here; pinned, by about +-2 %.  The sweep figure runs after
+    the mask is restored, since its workers inherit it.  Yields the core, or None.
+    """
+    if not hasattr(os, "sched_setaffinity"):
+        yield None
+        return
+    saved = os.sched_getaffinity(0)
+    core = max(saved)
+    try:
+        os.sched_setaffinity(0, {core})
+    except OSError:
+        yield None
+        return
+    try:
+        yield core
+    finally:
+        os.sched_setaffinity(0, saved)
+
+
 def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, sweep: bool = False) -> dict[str, Any]:
     """All figures of ``puma560 perf`` as a dict (rates in steps/s, ratios to bare mj_step)."""
+    with _one_core() as core:
+        result = _measure_single_process(steps, repeats, controllers_to_time)
+    result["pinned_core"] = core
+    if sweep:
+        from benchmarks.sweep import sweep_throughput
+
+        result["sweep"] = sweep_throughput()
+    loop = result["closed_loop"]["afismc_do on Puma560Fault-v0"]["ratio_to_bare"]
+    result["targets"] = {
+        "env_step_fault >= 25% of bare": result["env_step"]["Puma560Fault-v0"]["ratio_to_bare"] >= 0.25,
+        "afismc_do closed loop >= 5% of bare": loop >= 0.05,
+        "batched64 predict <= 4x single (every controller)": all(
+            c["batched_over_single"] <= 4.0 for c in result["predict"].values()),
+    }
+    if sweep:
+        result["targets"]["sweep 2 workers >= 1.7x one process"] = result["sweep"]["speedup"] >= 1.7
+    return result
+
+
+def _measure_single_process(steps: int, repeats: int, controllers_to_time) -> dict[str, Any]:
     import controllers
 
     bare = _bare_rate(steps * 5, repeats)
@@ -223,22 +269,14 @@ def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, s
     loop, bare_loop = _closed_loop_rate("afismc_do", "Puma560Fault-v0", steps, repeats)
     result["closed_loop"] = {"afismc_do on Puma560Fault-v0": {"steps_per_s": loop, "bare_steps_per_s": bare_loop,
                                                               "ratio_to_bare": loop / bare_loop}}
-    if sweep:
-        from benchmarks.sweep import sweep_throughput
-
-        result["sweep"] = sweep_throughput()
-    result["targets"] = {
-        "env_step_fault >= 25% of bare": envs_out["Puma560Fault-v0"]["ratio_to_bare"] >= 0.25,
-        "afismc_do closed loop >= 5% of bare": loop / bare_loop >= 0.05,
-        "batched64 predict <= 4x single (afismc_do)": result["predict"].get("afismc_do", {}).get(
-            "batched_over_single", float("inf")) <= 4.0,
-    }
     return result
 
 
 def format_table(result: dict[str, Any]) -> str:
     bare = result["bare_mj_step_per_s"]
-    lines = [f"bare mujoco.mj_step (3-joint PUMA 560): {bare:,.0f} steps/s  (ratio 1.000)", ""]
+    core = result.get("pinned_core")
+    where = f", pinned to core {core}" if core is not None else ""
+    lines = [f"bare mujoco.mj_step (the envs' 3-joint model{where}): {bare:,.0f} steps/s  (ratio 1.000)", ""]
     lines.append(f"{'env.step':<38} {'steps/s':>12} {'bare':>10} {'ratio':>8}")
     for key, v in result["env_step"].items():
         lines.append(f"{key:<38} {v['steps_per_s']:>12,.0f} {v['bare_steps_per_s']:>10,.0f} {v['ratio_to_bare']:>8.3f}")
