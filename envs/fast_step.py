@@ -38,13 +38,11 @@ Multi-rate stepping (``physics_dt < control_dt``) always uses the generic step.
 
 from __future__ import annotations
 
-from typing import Any
+import functools
 
 import numpy as np
 
 __all__ = ["make_fast_step", "step_source"]
-
-_CACHE: dict[str, Any] = {}
 
 
 # --------------------------------------------------------------------------- effect templates
@@ -269,28 +267,28 @@ def step(self, action):
 
 def make_fast_step(env):
     """The compiled step function for ``env``'s configuration (cached by its source)."""
-    src = step_source(env)
-    fn = _CACHE.get(src)
-    if fn is None:
-        import math
+    return _compile(step_source(env), env.active_joints)
 
-        import gymnasium as gym
-        import mujoco
 
-        namespace = {
-            "ndarray": np.ndarray,
-            "SHAPE": (env.active_joints,),
-            "fromiter": np.fromiter,
-            # fault_active: the bool array of every pattern, copied (cheaper than np.array)
-            "ACTIVE": tuple(np.array([bool(m >> i & 1) for i in range(env.active_joints)])
-                            for m in range(1 << env.active_joints)),
-            "float64": np.float64,
-            "mj_step": mujoco.mj_step,
-            "ResetNeeded": gym.error.ResetNeeded,
-            "sin": math.sin,
-            "cos": math.cos,
-            "exp": math.exp,
-        }
-        exec(compile(src, "<envs.fast_step>", "exec"), namespace)  # noqa: S102 - our own source
-        fn = _CACHE[src] = namespace["step"]
-    return fn
+@functools.lru_cache(maxsize=256)  # a sweep meets many effect configurations; keep the recent ones
+def _compile(src: str, n: int):
+    import math
+
+    import gymnasium as gym
+    import mujoco
+
+    namespace = {
+        "ndarray": np.ndarray,
+        "SHAPE": (n,),
+        "fromiter": np.fromiter,
+        # fault_active: the bool array of every pattern, copied (cheaper than np.array)
+        "ACTIVE": tuple(np.array([bool(m >> i & 1) for i in range(n)]) for m in range(1 << n)),
+        "float64": np.float64,
+        "mj_step": mujoco.mj_step,
+        "ResetNeeded": gym.error.ResetNeeded,
+        "sin": math.sin,
+        "cos": math.cos,
+        "exp": math.exp,
+    }
+    exec(compile(src, "<envs.fast_step>", "exec"), namespace)  # noqa: S102 - our own source
+    return namespace["step"]
