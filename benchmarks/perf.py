@@ -12,7 +12,7 @@ Figures:
 
 * ``mj_step``: bare physics steps/s of the 3-joint model (the reference, ratio 1);
 * ``env.step`` of ``Puma560-v0`` and ``Puma560Fault-v0`` with all their effects,
-  through ``gym.make`` (the user's view) and on ``env.unwrapped``, replaying the
+  through ``gym.make`` (the user's view), replaying the
   torques of a CTC run from t = 30 s on, where all the faults (71) are active (target:
   the full ``Puma560Fault-v0`` ``env.step`` at >= 25 % of the bare rate);
 * ``predict`` per call of every controller, single-env and batched over 64 envs
@@ -114,7 +114,9 @@ def _recorded_actions(env_id: str, n: int) -> np.ndarray:
         a, _ = ctrl.predict(obs, episode_start=start)
         start = np.array([False])
         actions[k] = a
-        obs, *_ = env.step(a)
+        obs, _, terminated, truncated, _ = env.step(a)
+        if terminated or truncated:  # the replayed window must be one uninterrupted episode
+            raise RuntimeError(f"the CTC run on {env_id} ended at step {k + 1} of {n}; cannot time {n} steps")
     env.close()
     return actions
 
@@ -256,10 +258,9 @@ def _measure_single_process(steps: int, repeats: int, controllers_to_time) -> di
     warm = int(round(ENV_WINDOW_START_S / 1e-3))
     for env_id in ("Puma560-v0", "Puma560Fault-v0"):
         actions = _recorded_actions(env_id, warm + steps)
-        for unwrapped in (False, True):
-            rate, bare_here = _env_rate(env_id, actions, repeats, unwrapped, warm)
-            key = f"{env_id}{' (unwrapped)' if unwrapped else ''}"
-            envs_out[key] = {"steps_per_s": rate, "bare_steps_per_s": bare_here, "ratio_to_bare": rate / bare_here}
+        # gym.make returns the env itself (the ids are registered without wrappers)
+        rate, bare_here = _env_rate(env_id, actions, repeats, False, warm)
+        envs_out[env_id] = {"steps_per_s": rate, "bare_steps_per_s": bare_here, "ratio_to_bare": rate / bare_here}
     result["env_step"] = envs_out
     names = controllers_to_time or [n for n in controllers.available()]
     result["predict"] = {

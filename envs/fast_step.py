@@ -28,8 +28,13 @@ every effect of the library, clipped and malformed actions and a divergence.  De
   step, but their *type* and joint are fixed when the step is generated: the env
   regenerates it whenever an effect is added or removed or the friction is replaced
   (:meth:`envs.host.EffectHost._on_effects_changed`).
-* The MuJoCo arrays are read through views cached at construction (``data.qpos``
-  builds a new numpy view at every access).
+* Fixed when the step is generated: the effects' types, joints and whether a bias is
+  callable, the reference's type (assigning ``env.reference`` regenerates the step).
+  Fixed at construction, in the generic step too: the action and joint limits, the
+  control period, ``max_steps``.  The fast step reads the MuJoCo arrays through views
+  cached at construction (``data.qpos`` builds a new numpy view at every access).
+* A ``float64`` ndarray action of the right shape takes the fast path; anything else
+  is converted to ``float64`` first (both steps).
 * A step whose state looks diverged, and the first step of an episode, go through the
   generic divergence test, and a divergence is finished by the generic code.
 
@@ -120,12 +125,15 @@ def _timed_profile(f) -> bool:
 # --------------------------------------------------------------------------- the step
 
 
-def step_source(env) -> str:
-    """Python source of the step for ``env``'s joints, reference and effects."""
+def step_source(env) -> str | None:
+    """Python source of the step for ``env``'s joints, reference and effects (None: not
+    supported, use the generic step)."""
     from .reference import PaperReference
 
     n = env.active_joints
     J = range(n)
+    if not all(isinstance(f.index, int) and 0 <= f.index < n for f in env._faults):
+        return None  # a custom fault bound to no joint of this env: the generic step decides
 
     def names(prefix: str) -> str:
         return ", ".join(f"{prefix}{i}" for i in J)
@@ -159,9 +167,9 @@ def step_source(env) -> str:
     effects_src = state_src + "\n" + "\n".join(body)
 
     # -- the reference (70) inline, or the env's callable
-    if type(env.reference) is PaperReference:
+    if type(env._reference) is PaperReference:
         pad = "".join(f"\n    r{i} = rv{i} = ra{i} = 0.0" for i in range(3, n))
-        ref_src = f"""    _w = self.reference.omega
+        ref_src = f"""    _w = self._reference.omega
     _a = _w * t
     _c, _s = cos(_a), sin(_a)
     r0, r1, r2 = _c - 1.0, -_s, _c - 1.0
@@ -169,7 +177,7 @@ def step_source(env) -> str:
     _w2 = _w * _w
     ra0, ra1, ra2 = -_w2 * _c, _w2 * _s, -_w2 * _c{pad}"""
     else:
-        ref_src = f"""    _rq, _rv, _ra = self.reference(t)
+        ref_src = f"""    _rq, _rv, _ra = self._reference(t)
     {names("r")}, = _rq
     {names("rv")}, = _rv
     {names("ra")}, = _ra"""
@@ -210,7 +218,7 @@ def step_source(env) -> str:
 def step(self, action):
     if self._last_obs is None:
         raise ResetNeeded("call reset() before step()")
-    if type(action) is ndarray and action.shape == SHAPE:
+    if type(action) is ndarray and action.shape == SHAPE and action.dtype is F64:
         {names("a")}, = action.tolist()
     else:
         {names("a")}, = self._action_values(action)
@@ -218,7 +226,7 @@ def step(self, action):
     if {in_bounds}:
         n_clipped = 0
     else:
-        ({names("a")},), n_clipped = self._clip_values([{names("a")}])
+        ({names("a")},), n_clipped = self._clip_values([{names("a")}], action)
     t = d.time
     if self._payload_pending:
         self._apply_due_payloads(t)
@@ -266,8 +274,10 @@ def step(self, action):
 
 
 def make_fast_step(env):
-    """The compiled step function for ``env``'s configuration (cached by its source)."""
-    return _compile(step_source(env), env.active_joints)
+    """The compiled step function for ``env``'s configuration (cached by its source), or
+    None where the generic step must be used."""
+    src = step_source(env)
+    return None if src is None else _compile(src, env.active_joints)
 
 
 @functools.lru_cache(maxsize=256)  # a sweep meets many effect configurations; keep the recent ones
@@ -284,6 +294,7 @@ def _compile(src: str, n: int):
         # fault_active: the bool array of every pattern, copied (cheaper than np.array)
         "ACTIVE": tuple(np.array([bool(m >> i & 1) for i in range(n)]) for m in range(1 << n)),
         "float64": np.float64,
+        "F64": np.dtype(np.float64),
         "mj_step": mujoco.mj_step,
         "ResetNeeded": gym.error.ResetNeeded,
         "sin": math.sin,

@@ -254,7 +254,7 @@ class Puma560Env(EffectHost, gym.Env):
         # -- plant
         self.model = load_model(n, timestep=self.physics_dt, joint_limits=self.joint_limits)
         self.data = mujoco.MjData(self.model)
-        self._step_impl = Puma560Env._step_generic  # replaced by _on_effects_changed
+        self._step_impl = type(self)._step_generic  # replaced by _bind_data
         if camera is not None and mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             raise ValueError(f"camera must be a camera of the model or None, got {camera!r}")
         self.camera = camera
@@ -266,7 +266,7 @@ class Puma560Env(EffectHost, gym.Env):
             self.model.body_iquat[self._flange].copy(),
             int(self.model.body_sameframe[self._flange]),
         )
-        self.reference = make_reference(reference, n)
+        self._reference = make_reference(reference, n)
 
         # -- effects
         if isinstance(disturbances, str):
@@ -460,6 +460,17 @@ class Puma560Env(EffectHost, gym.Env):
     # ------------------------------------------------------------------ helpers
 
     @property
+    def reference(self):
+        """The reference ``ref(t) -> (q_d, qd_d, qdd_d)``; assigning one (anything
+        ``reference=`` accepts) takes effect from the next step."""
+        return self._reference
+
+    @reference.setter
+    def reference(self, value) -> None:
+        self._reference = make_reference(value, self.active_joints)
+        self._on_effects_changed()
+
+    @property
     def t(self) -> float:
         """Simulation time of the current observation, s."""
         return self._step_count * self.control_dt
@@ -471,13 +482,14 @@ class Puma560Env(EffectHost, gym.Env):
     def _check_action(self, action) -> tuple[list[float], int]:
         """The action as a list of floats clipped to the limits, and how many were clipped."""
         n = self.active_joints
-        if type(action) is np.ndarray and action.shape == (n,):
+        if type(action) is np.ndarray and action.shape == (n,) and action.dtype == np.float64:
             values = action.tolist()
         else:
             values = self._action_values(action)
-        if -self._hi_min <= min(values) and max(values) <= self._hi_min:  # False for NaN
+        total = sum(values)  # NaN or inf if any value is (min/max would skip a NaN)
+        if total - total == 0.0 and -self._hi_min <= min(values) and max(values) <= self._hi_min:
             return values, 0
-        return self._clip_values(values)
+        return self._clip_values(values, action)
 
     def _action_values(self, action) -> list[float]:
         """A non-ndarray (or mis-shaped) action as a list of ``n`` floats, or ValueError."""
@@ -490,13 +502,12 @@ class Puma560Env(EffectHost, gym.Env):
             raise ValueError(f"Action dimension mismatch. Expected ({n},), found {arr.shape}")
         return arr.tolist()
 
-    def _clip_values(self, values: list[float]) -> tuple[list[float], int]:
-        """``values`` clipped to the action limits and how many were clipped; ValueError if
-        any is NaN or infinite."""
-        values = [float(x) for x in values]
+    def _clip_values(self, values: list[float], action: Any = None) -> tuple[list[float], int]:
+        """``values`` clipped to the action limits and how many were clipped; ValueError
+        (showing ``action``) if any is NaN or infinite."""
         total = sum(values)
         if total != total or total in (math.inf, -math.inf):
-            raise ValueError(f"action must be finite (N*m), got {values!r}")
+            raise ValueError(f"action must be finite (N*m), got {values if action is None else action!r}")
         clipped = 0
         for i, (x, h) in enumerate(zip(values, self._hi)):
             if x > h:
@@ -574,16 +585,25 @@ class Puma560Env(EffectHost, gym.Env):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._step_impl = Puma560Env._step_generic
         self._bind_data()
+
+    #: Whether step() may use the generated step of envs.fast_step (False: always the
+    #: generic one; the tests compare the two).
+    _fast_step_enabled = True
 
     def _on_effects_changed(self) -> None:
         # With one physics sub-step per control period, step() runs a step generated for
         # the installed effects (envs.fast_step); it is regenerated whenever they change.
-        if self.n_substeps == 1:
-            self._step_impl = make_fast_step(self)
+        if "_fast_constants" not in self.__dict__:
+            return  # still in __init__: _bind_data generates it once, at the end
+        fast = make_fast_step(self) if self.n_substeps == 1 and self._fast_step_enabled else None
+        self._step_impl = fast or type(self)._step_generic
 
     def _on_payloads_changed(self) -> None:
+        # Back to the nominal flange, and every installed payload queued again: the due
+        # ones are re-applied at the next physics step (re-queueing without the restore
+        # would add the payloads already applied a second time).
+        self._restore_plant()
         self._payload_pending = sorted(self._payloads, key=lambda p: p.onset)
 
     def _apply_due_payloads(self, t: float) -> None:

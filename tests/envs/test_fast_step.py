@@ -34,7 +34,9 @@ EVERY_DISTURBANCE = [
 def _pair(**kwargs):
     fast, generic = Puma560Env(**kwargs), Puma560Env(**kwargs)
     assert fast._step_impl is not Puma560Env._step_generic
-    generic._step_impl = Puma560Env._step_generic
+    generic._fast_step_enabled = False  # stays generic when effects change later
+    generic._on_effects_changed()
+    assert generic._step_impl is Puma560Env._step_generic
     return fast, generic
 
 
@@ -132,7 +134,51 @@ def test_effects_added_later_and_custom_reference_bit_identical():
         if k == 200:
             fast.remove_effect(effects[0])
             generic.remove_effect(effects[1])
+        assert generic._step_impl is Puma560Env._step_generic
         _assert_same(fast.step(a), generic.step(a))
+
+
+@pytest.mark.parametrize("position", [0, 1, 2])
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_action_anywhere_raises_in_both_steps(position, bad):
+    for env in _pair() + (Puma560Env(control_dt=2e-3, physics_dt=1e-3),):
+        env.reset(seed=0)
+        action = np.zeros(3)
+        action[position] = bad
+        with pytest.raises(ValueError, match="action must be finite"):
+            env.step(action)
+
+
+def test_other_dtypes_give_float64_in_both_steps():
+    fast, generic = _pair()
+    fast.reset(seed=0)
+    generic.reset(seed=0)
+    for a in (np.longdouble([1.0, 2.0, 3.0]), np.float32([1.5, -2.5, 3.5]), np.array([1, 2, 3], dtype=">f8")):
+        out_f, out_g = fast.step(a), generic.step(a)
+        assert out_f[0].dtype == out_g[0].dtype == np.float64
+        _assert_same(out_f, out_g)
+
+
+def test_reference_assigned_later_takes_effect():
+    fast, generic = _pair(duration=0.1)
+    for env in (fast, generic):
+        env.reset(seed=0)
+        env.reference = lambda t: ([0.1, 0.2, 0.3], [0.0] * 3, [0.0] * 3)
+    out = fast.step(np.zeros(3))
+    _assert_same(out, generic.step(np.zeros(3)))
+    assert out[0][6:9].tolist() == [0.1, 0.2, 0.3]
+
+
+def test_payload_added_mid_episode_is_applied_once():
+    env = Puma560Env(duration=1.0)
+    env.reset(seed=0)
+    flange = env._flange
+    m0 = float(env.model.body_mass[flange])
+    env.add_effect({"type": "payload", "mass": 1.0, "onset": 0.0})
+    env.step(np.zeros(3))
+    env.add_effect({"type": "payload", "mass": 2.0, "onset": 0.0})
+    env.step(np.zeros(3))
+    assert float(env.model.body_mass[flange]) == pytest.approx(m0 + 3.0, abs=1e-12)
 
 
 def test_inlined_effects_and_subclasses_called():
