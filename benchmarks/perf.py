@@ -126,12 +126,12 @@ def _recorded_actions(env_id: str, n: int) -> np.ndarray:
 ENV_WINDOW_START_S = 30.0
 
 
-def _env_rate(env_id: str, actions: np.ndarray, repeats: int, unwrapped: bool, warm: int) -> tuple[float, float]:
+def _env_rate(env_id: str, actions: np.ndarray, repeats: int, warm: int) -> tuple[float, float]:
     """(env.step rate over ``actions[warm:]``, paired bare rate)."""
     import gymnasium as gym
 
     env = gym.make(env_id, duration=len(actions) * 1e-3 + 1.0)
-    target = env.unwrapped if unwrapped else env
+    target = env  # gym.make returns the env itself (the ids are registered without wrappers)
     timed = actions[warm:]
 
     def setup():
@@ -258,8 +258,7 @@ def _measure_single_process(steps: int, repeats: int, controllers_to_time) -> di
     warm = int(round(ENV_WINDOW_START_S / 1e-3))
     for env_id in ("Puma560-v0", "Puma560Fault-v0"):
         actions = _recorded_actions(env_id, warm + steps)
-        # gym.make returns the env itself (the ids are registered without wrappers)
-        rate, bare_here = _env_rate(env_id, actions, repeats, False, warm)
+        rate, bare_here = _env_rate(env_id, actions, repeats, warm)
         envs_out[env_id] = {"steps_per_s": rate, "bare_steps_per_s": bare_here, "ratio_to_bare": rate / bare_here}
     result["env_step"] = envs_out
     names = controllers_to_time or [n for n in controllers.available()]

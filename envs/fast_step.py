@@ -146,10 +146,10 @@ def step_source(env) -> str | None:
 
     # -- effects at the physics step (the order of the generic step); an effect that is
     # not inlined gets the lists its method takes, and the lists are read back
-    generic = []
+    calls: list[str] = []  # the effects called through their methods
 
     def call(method: str, target: str, letter: str) -> list[str]:
-        generic.append(1)
+        calls.append(method)
         return [f"{target} = [{names(letter)}]", f"{method}(t, q, qd, {target})", f"{names(letter)}, = {target}"]
 
     emit([f"{names('u')}, = {names('a')},"])
@@ -161,10 +161,9 @@ def step_source(env) -> str | None:
     emit([f"{names('f')}, = {names('x')},"])
     for k, dd in enumerate(disturbances):
         emit(_torque_lines(dd, f"D{k}", n) or call(f"D{k}.torque", "ext", "x"))
-    state_src = f"    {names('q')}, = q = qpos.tolist()\n    {names('w')}, = qd = qvel.tolist()"
-    if not generic:
-        state_src = f"    {names('q')}, = qpos.tolist()\n    {names('w')}, = qvel.tolist()"
-    effects_src = state_src + "\n" + "\n".join(body)
+    q_list, qd_list = (" = q", " = qd") if calls else ("", "")  # the lists only where a method takes them
+    effects_src = (f"    {names('q')},{q_list} = qpos.tolist()\n    {names('w')},{qd_list} = qvel.tolist()\n"
+                   + "\n".join(body))
 
     # -- the reference (70) inline, or the env's callable
     if type(env._reference) is PaperReference:

@@ -254,7 +254,6 @@ class Puma560Env(EffectHost, gym.Env):
         # -- plant
         self.model = load_model(n, timestep=self.physics_dt, joint_limits=self.joint_limits)
         self.data = mujoco.MjData(self.model)
-        self._step_impl = type(self)._step_generic  # replaced by _bind_data
         if camera is not None and mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             raise ValueError(f"camera must be a camera of the model or None, got {camera!r}")
         self.camera = camera
@@ -486,8 +485,8 @@ class Puma560Env(EffectHost, gym.Env):
             values = action.tolist()
         else:
             values = self._action_values(action)
-        total = sum(values)  # NaN or inf if any value is (min/max would skip a NaN)
-        if total - total == 0.0 and -self._hi_min <= min(values) and max(values) <= self._hi_min:
+        # the sum is NaN or inf if any value is (min and max would skip a NaN)
+        if math.isfinite(sum(values)) and -self._hi_min <= min(values) and max(values) <= self._hi_min:
             return values, 0
         return self._clip_values(values, action)
 
@@ -505,8 +504,7 @@ class Puma560Env(EffectHost, gym.Env):
     def _clip_values(self, values: list[float], action: Any = None) -> tuple[list[float], int]:
         """``values`` clipped to the action limits and how many were clipped; ValueError
         (showing ``action``) if any is NaN or infinite."""
-        total = sum(values)
-        if total != total or total in (math.inf, -math.inf):
+        if not math.isfinite(sum(values)):
             raise ValueError(f"action must be finite (N*m), got {values if action is None else action!r}")
         clipped = 0
         for i, (x, h) in enumerate(zip(values, self._hi)):
