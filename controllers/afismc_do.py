@@ -88,6 +88,7 @@ class AFISMCDO(FISMCDO):
         **_FLS_PARAMS,
     }
     SIGNALS: ClassVar[tuple[str, ...]] = FISMCDO.SIGNALS + ("k_s", "xi", "rho_s", "delta_s", "w_eq")
+    SUPER_TWISTING: ClassVar[bool] = True
 
     def _make_parts(self, batch: int) -> None:
         super()._make_parts(batch)

@@ -260,10 +260,14 @@ class Controller:
                 raise ValueError(f"episode_start shape mismatch. Expected {(batch,)}, found {mask.shape}")
             if mask.any():
                 self._reset_envs(mask)
-        n = self.n
-        u = self._compute(obs[:, :n], obs[:, n : 2 * n], obs[:, 2 * n : 3 * n], obs[:, 3 * n : 4 * n], obs[:, 4 * n :])
+        u = self._act(obs)
         action = u[0].copy() if single else u.copy()
         return action, state
+
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        """Torques ``(batch, n)`` for validated observations ``(batch, 5 n)``: split, then :meth:`_compute`."""
+        n = self.n
+        return self._compute(obs[:, :n], obs[:, n : 2 * n], obs[:, 2 * n : 3 * n], obs[:, 3 * n : 4 * n], obs[:, 4 * n :])
 
     @property
     def signals(self) -> dict[str, np.ndarray]:

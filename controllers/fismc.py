@@ -38,6 +38,7 @@ from typing import ClassVar
 import numpy as np
 
 from .base import ParamSpec
+from .compiled import FamilyKernel
 from .filters import ButterworthLowPass
 from .fuzzy import FuzzyApproximator
 from .ismc import ISMC
@@ -65,6 +66,30 @@ class FISMC(ISMC):
     }
     SIGNALS: ClassVar[tuple[str, ...]] = ISMC.SIGNALS + ("fls_output", "u_f")
     USE_FLS: ClassVar[bool] = True
+    #: whether the switching term is the super-twisting law (48)–(49) (AFISMC-DO)
+    SUPER_TWISTING: ClassVar[bool] = False
+    #: Run the step compiled (:mod:`controllers.compiled`, the default) or as the numpy
+    #: composition of the pieces (the readable reference, ~8x slower).  Read when the
+    #: state is allocated: set it before the first ``predict`` or call :meth:`reset`.
+    compiled: bool = True
+
+    def _allocate(self, batch: int) -> None:
+        self._kernel = FamilyKernel(self, batch) if self.compiled else None
+        if self._kernel is None:
+            super()._allocate(batch)
+
+    def _reset_envs(self, mask) -> None:
+        if self._kernel is None:
+            super()._reset_envs(mask)
+        else:
+            self._kernel.reset(mask)
+
+    def _act(self, obs):
+        if self._kernel is None:
+            return super()._act(obs)
+        u = self._kernel.step(obs)
+        self._signals = self._kernel.signals
+        return u
 
     def _check_params(self, p) -> None:
         super()._check_params(p)
@@ -93,8 +118,12 @@ class FISMC(ISMC):
         Z[..., 2] = self.u_filter.output  # u_f: filter of u[0..k-1] (no algebraic loop)
         return self.fls.output(Z)
 
+    def _switch_gain(self) -> np.ndarray:
+        """``ϑ + ν`` of (30), per joint (the gain of ``sign σ`` in the switching term)."""
+        return self.params["vartheta"] + self.params["nu"]
+
     def _switching(self, sigma):
-        return (self.params["vartheta"] + self.params["nu"]) * np.sign(sigma)  # (30)
+        return self._switch_gain() * np.sign(sigma)  # (30)
 
     def _advance_parts(self, *, sigma, e2, u, a_total) -> None:
         super()._advance_parts(sigma=sigma, e2=e2, u=u, a_total=a_total)

@@ -70,8 +70,12 @@ class FISMCDO(FISMC):
     def _disturbance(self, s):
         return self.observer.estimate(s)  # (34)
 
+    def _switch_gain(self) -> np.ndarray:
+        """``ε̄ + ν`` of (45), per joint."""
+        return self.params["eps_bar"] + self.params["nu"]
+
     def _switching(self, sigma):
-        return (self.params["eps_bar"] + self.params["nu"]) * np.sign(sigma)  # (45)
+        return self._switch_gain() * np.sign(sigma)  # (45)
 
     def _advance_parts(self, *, sigma, e2, u, a_total) -> None:
         super()._advance_parts(sigma=sigma, e2=e2, u=u, a_total=a_total)

@@ -93,13 +93,16 @@ def test_nftsmc_sign_keeps_sigma_decreasing():
     assert np.all(sig * sigd < 0)
 
 
-def test_afismc_do_fast_equals_plain_reference():
+@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
+def test_afismc_do_fast_equals_plain_reference(compiled):
     c = make("afismc_do")
+    c.compiled = compiled
     ref = AFISMCDOReference(make("afismc_do"))
     rng = np.random.default_rng(3)
-    # 60 steps: more than the FLS's 16 factored terms, so V, the pending terms and the
-    # flush are all exercised.  Unbatched, both sides use MuJoCo's nominal model; the
-    # batched regressor path is checked in test_afismc_do_batched_regressor_equals_plain.
+    # 60 steps: for the numpy composition more than the FLS's 16 factored terms, so V, the
+    # pending terms and the flush are all exercised.  Unbatched, the numpy composition uses
+    # MuJoCo's nominal model (as the reference does) and the compiled step the regressor;
+    # the batched regressor path is checked in test_afismc_do_batched_regressor_equals_plain.
     for k in range(60):
         obs = random_obs(rng)
         u, _ = c.predict(obs)
