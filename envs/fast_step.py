@@ -69,6 +69,8 @@ def _profile_lines(o: str, t: str, out: str) -> list[str]:
 
 
 def _fault_lines(f, o: str) -> list[str] | None:
+    """The inlined ``apply`` of a built-in fault, which also keeps the largest profile of
+    its joint in ``g{i}`` (info's ``fault_profile``, taken at the same time ``t``)."""
     from . import effects as E
 
     i, kind = f.index, type(f)
@@ -80,7 +82,8 @@ def _fault_lines(f, o: str) -> list[str] | None:
         apply = [f"u{i} += _g * ({o}.scale * (20.0 * sin(q0 * q1) + 14.0 * cos(w0 * q1) + 12.0 * cos(w0 * w1)))"]
     else:
         return None
-    return _profile_lines(o, "t", "_g") + ["    if _g:"] + [f"        {line}" for line in apply]
+    record = [f"    if _g > g{i}:", f"        g{i} = _g"]
+    return _profile_lines(o, "t", "_g") + record + ["    if _g:"] + [f"        {line}" for line in apply]
 
 
 def _torque_lines(e, o: str, n: int) -> list[str] | None:
@@ -115,13 +118,6 @@ def _torque_lines(e, o: str, n: int) -> list[str] | None:
     return None
 
 
-def _timed_profile(f) -> bool:
-    """Whether ``f.profile`` is :meth:`envs.effects._Timed.profile` itself."""
-    from . import effects as E
-
-    return type(f).profile is E._Timed.profile
-
-
 # --------------------------------------------------------------------------- the step
 
 
@@ -132,6 +128,10 @@ def step_source(env) -> str | None:
 
     n = env.active_joints
     J = range(n)
+    # the values fixed at construction, written into the source as literals (repr of a
+    # float reads back exactly; the source is the cache key of the compiled step)
+    H, lo, hi, S = ([float(x) for x in v] for v in (env._hi, env._q_lo, env._q_hi, env._torque_scale))
+    dt, tol, kmax = float(env.control_dt), float(env._time_tolerance), int(env.max_steps)
     if not all(isinstance(f.index, int) and 0 <= f.index < n for f in env._faults):
         return None  # a custom fault bound to no joint of this env: the generic step decides
 
@@ -152,9 +152,13 @@ def step_source(env) -> str | None:
         calls.append(method)
         return [f"{target} = [{names(letter)}]", f"{method}(t, q, qd, {target})", f"{names(letter)}, = {target}"]
 
-    emit([f"{names('u')}, = {names('a')},"])
+    emit([f"{names('u')}, = {names('a')},", f"{' = '.join(f'g{i}' for i in J)} = 0.0"])
     for k, f in enumerate(faults):
-        emit(_fault_lines(f, f"F{k}") or call(f"F{k}.apply", "tau", "u"))
+        inline = _fault_lines(f, f"F{k}")
+        if inline is None:  # its profile at t (as _fault_profile), then its apply
+            inline = [f"_h = F{k}.profile(t)", f"if _h > g{f.index}:", f"    g{f.index} = _h"]
+            inline += call(f"F{k}.apply", "tau", "u")
+        emit(inline)
     emit([f"{' = '.join(f'x{i}' for i in J)} = 0.0"])
     if friction is not None:
         emit(_torque_lines(friction, "FR", n) or call("FR.torque", "ext", "x"))
@@ -181,19 +185,6 @@ def step_source(env) -> str | None:
     {names("rv")}, = _rv
     {names("ra")}, = _ra"""
 
-    # -- gamma(t) of each joint at the start of the control interval (as _fault_profile)
-    prof = [f"    {' = '.join(f'g{i}' for i in J)} = 0.0"]
-    if faults:
-        prof.append("    _tp = t - dt")
-    for k, f in enumerate(faults):
-        o, i = f"F{k}", f.index
-        if _timed_profile(f):
-            prof += ["    " + line for line in _profile_lines(o, "_tp", "_h")]
-            prof.append(f"        if _h > g{i}:\n            g{i} = _h")
-        else:
-            prof.append(f"    _h = {o}.profile(_tp)\n    if _h > g{i}:\n        g{i} = _h")
-    prof_src = "\n".join(prof)
-
     unpack = []
     if faults:
         unpack.append(f"    {', '.join(f'F{k}' for k in range(len(faults)))}, = self._faults")
@@ -202,12 +193,13 @@ def step_source(env) -> str | None:
     if friction is not None:
         unpack.append("    FR = self._friction")
     unpack_src = "\n".join(unpack)
+    qfrc_src = "\n".join(f"    qfrc[{i}] = u{i} + x{i}" for i in J)  # item by item: cheaper than from a list
 
-    in_bounds = " and ".join(f"-H[{i}] <= a{i} <= H[{i}]" for i in J)
+    in_bounds = " and ".join(f"{-H[i]!r} <= a{i} <= {H[i]!r}" for i in J)
     vel_ok = " and ".join(f"-vmax < v{i} < vmax" for i in J)
-    pos_ok = " and ".join(f"lo[{i}] < p{i} < hi[{i}]" for i in J)
+    pos_ok = " and ".join(f"{lo[i]!r} < p{i} < {hi[i]!r}" for i in J)
     err2 = " + ".join(f"e{i} * e{i}" for i in J)
-    tcost = " + ".join(f"a{i} * a{i} * S[{i}]" for i in J)
+    tcost = " + ".join(f"a{i} * a{i} * {S[i]!r}" for i in J)
     diffs = "\n".join(f"    e{i} = p{i} - r{i}" for i in J)
     rows = ", ".join(
         [names("p"), names("v"), names("r"), names("rv"), names("ra"), names("e"), names("a"), names("u"),
@@ -221,7 +213,7 @@ def step(self, action):
         {names("a")}, = action.tolist()
     else:
         {names("a")}, = self._action_values(action)
-    H, lo, hi, tol, S, model, d, qpos, qvel, qfrc, dt, kmax = self._fast_constants
+    model, d, qpos, qvel, qfrc = self._fast_constants
     if {in_bounds}:
         n_clipped = 0
     else:
@@ -231,26 +223,26 @@ def step(self, action):
         self._apply_due_payloads(t)
 {unpack_src}
 {effects_src}
-    qfrc[:] = [{", ".join(f"u{i} + x{i}" for i in J)}]
+{qfrc_src}
     mj_step(model, d)
     k = self._step_count + 1
     self._step_count = k
-    t = k * dt
+    tf, t = t, k * {dt!r}  # the faults' time (before the step), the time after it
     {names("p")}, = qpos.tolist()
     {names("v")}, = qvel.tolist()
 {ref_src}
     vmax = self.divergence_velocity
-    if abs(d.time - t) > tol or k == 1 or not ({vel_ok}) or not ({pos_ok}):
+    if abs(d.time - t) > {tol!r} or k == 1 or not ({vel_ok}) or not ({pos_ok}):
         # the clock test, the step-1 warning test and the bounds of _diverged: the generic
         # test decides, and the generic code builds the result of a divergence
         if self._diverged([{names("p")}], [{names("v")}], t):
-            return self._finish_step([{names("a")}], n_clipped, [{names("u")}], [{names("f")}], [{names("x")}], t,
+            return self._finish_step([{names("a")}], n_clipped, [{names("u")}], [{names("f")}], [{names("x")}], t, tf,
                                      diverged=True)
 {diffs}
     r_track = -self.tracking_weight * (0.0 + {err2})
     r_torque = -self.torque_weight * (0.0 + {tcost})
-{prof_src}
-    rows = fromiter(({rows}), float64, {12 * n})
+    rows = empty({12 * n})
+    PACK(rows, 0, {rows})
     obs = rows[:{5 * n}]
     self._last_obs = obs
     info = {{
@@ -268,7 +260,7 @@ def step(self, action):
         "reward_tracking": r_track,
         "reward_torque": r_torque,
     }}
-    return obs, r_track + r_torque, False, k >= kmax, info
+    return obs, r_track + r_torque, False, k >= {kmax!r}, info
 '''
 
 
@@ -282,6 +274,7 @@ def make_fast_step(env):
 @functools.lru_cache(maxsize=256)  # a sweep meets many effect configurations; keep the recent ones
 def _compile(src: str, n: int):
     import math
+    import struct
 
     import gymnasium as gym
     import mujoco
@@ -289,10 +282,12 @@ def _compile(src: str, n: int):
     namespace = {
         "ndarray": np.ndarray,
         "SHAPE": (n,),
-        "fromiter": np.fromiter,
+        # the observation and info arrays: one fresh array, filled by struct (about 0.3 us
+        # faster than np.fromiter for 36 floats; C doubles, so the same bits)
+        "empty": np.empty,
+        "PACK": struct.Struct(f"{12 * n}d").pack_into,
         # fault_active: the bool array of every pattern, copied (cheaper than np.array)
         "ACTIVE": tuple(np.array([bool(m >> i & 1) for i in range(n)]) for m in range(1 << n)),
-        "float64": np.float64,
         "F64": np.dtype(np.float64),
         "mj_step": mujoco.mj_step,
         "ResetNeeded": gym.error.ResetNeeded,

@@ -354,6 +354,7 @@ class Puma560Env(EffectHost, gym.Env):
         qfrc = d.qfrc_applied
         mj_step = mujoco.mj_step
         zeros = self._zeros
+        t_faults = d.time  # the first physics sub-step's time: info's fault_profile
         for k in range(n_sub):
             t = d.time
             if self._payload_pending:
@@ -387,11 +388,14 @@ class Puma560Env(EffectHost, gym.Env):
                     tau, fr, ext = ([x / n_sub for x in acc] for acc in sums)
         self._step_count += 1
         t = self._step_count * self.control_dt
-        return self._finish_step(tau_cmd, n_clipped, tau, fr, ext, t)
+        return self._finish_step(tau_cmd, n_clipped, tau, fr, ext, t, t_faults)
 
     def _finish_step(self, tau_cmd: list[float], n_clipped: int, tau: list[float], fr: list[float],
-                     ext: list[float], t: float, diverged: bool | None = None):
-        """Observation, reward and info after the physics of a step (``diverged``: if known)."""
+                     ext: list[float], t: float, t_faults: float, diverged: bool | None = None):
+        """Observation, reward and info after the physics of a step (``diverged``: if known).
+
+        ``t``: the time after the step; ``t_faults``: the simulation time at which the
+        step's first physics sub-step evaluated the faults (``data.time`` before it)."""
         n = self.active_joints
         faults, zeros = self._faults, self._zeros
         qpos = self._qpos.tolist()
@@ -413,8 +417,9 @@ class Puma560Env(EffectHost, gym.Env):
         r_torque = -self.torque_weight * torque_cost
         reward = r_track + r_torque if not diverged else self._divergence_reward
         # gamma(t) at the start of the control interval: the time the fault torques of
-        # this step were evaluated (the first physics sub-step's).
-        profile = self._fault_profile(t - self.control_dt) if faults else zeros
+        # this step were evaluated (the first physics sub-step's), so that fault_active
+        # says whether the faults acted on this step's torques.
+        profile = self._fault_profile(t_faults) if faults else zeros
         # One allocation per step: the observation and the per-joint info arrays are rows
         # of one fresh (12, n) array (nothing is shared with the previous step's).
         per_joint = e + tau_cmd + tau + [a - b for a, b in zip(tau, tau_cmd)] + fr + [a - b for a, b in zip(ext, fr)] + profile
@@ -567,12 +572,10 @@ class Puma560Env(EffectHost, gym.Env):
     _DERIVED = ("_qpos", "_qvel", "_qfrc", "_fast_constants", "_step_impl")
 
     def _bind_data(self) -> None:
-        # Views into self.data (a `data.qpos` access builds a new view every time) and the
-        # values fixed at construction, which the generated step reads in one go.
+        # Views into self.data (a `data.qpos` access builds a new view every time), which
+        # the generated step reads in one go.
         self._qpos, self._qvel, self._qfrc = self.data.qpos, self.data.qvel, self.data.qfrc_applied
-        self._fast_constants = (self._hi, self._q_lo, self._q_hi, self._time_tolerance, self._torque_scale,
-                                self.model, self.data, self._qpos, self._qvel, self._qfrc, self.control_dt,
-                                self.max_steps)
+        self._fast_constants = (self.model, self.data, self._qpos, self._qvel, self._qfrc)
         self._on_effects_changed()
 
     def __getstate__(self) -> dict[str, Any]:
