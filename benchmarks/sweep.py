@@ -472,9 +472,10 @@ def _local_context():
         running = getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None) is not None
         if not running or _forkserver_ours:
             ctx = mp.get_context("forkserver")
-            # The fork server imports these once; every worker forks from it, already loaded.
+            # The fork server imports these once; every worker forks from it, already loaded
+            # (worker_preload also loads the compiled controller step).
             ctx.set_forkserver_preload(["benchmarks.sweep", "benchmarks.evaluate", "benchmarks.metrics",
-                                        "benchmarks.policies", "envs", "controllers"])
+                                        "benchmarks.policies", "envs", "controllers", "benchmarks.worker_preload"])
             _forkserver_ours = True
             return ctx
     return mp.get_context("spawn")
