@@ -5,8 +5,9 @@ the pieces of :mod:`~controllers.fuzzy`, :mod:`~controllers.filters`,
 :mod:`~controllers.observer` and :mod:`~controllers.super_twisting`) spends a single-env
 call of AFISMC-DO (85 µs) almost entirely on the overhead of ~80 small numpy
 operations, and a 64-env call (450 µs) on passes over temporaries of the 729-rule FLS.
-Here the same step is one compiled loop over the envs and joints: about 11 µs for one
-env and 1.5 µs per further env (``puma560 perf``).
+Here the same step is one compiled loop over the envs and joints: about 7.5 µs for one
+env and 181 µs for 64 (``puma560 perf``; of the 2.8 µs per env, the regressor takes
+about 1.1, the 81 exponentials of the memberships 0.5 and the 2,187 weights 0.85).
 
 What.  :func:`family_step` is the step of :meth:`ISMC._compute` for the three FLS
 controllers, written out per env and joint.  The numpy composition stays the readable
