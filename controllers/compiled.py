@@ -32,6 +32,8 @@ import math
 import numba
 import numpy as np
 
+from .fuzzy import CENTRES, WIDTH_SQUARED, euler_coefficients
+
 __all__ = ["family_step", "FamilyKernel", "warm_up", "STATE_SLOTS", "SIGNAL_SLOTS", "SWITCH_SIGN", "SWITCH_SUPER_TWISTING"]
 
 # state[b, i, slot]
@@ -50,7 +52,7 @@ SWITCH_SIGN = 0
 #: ... or the adaptive dual-layer super-twisting law (48)–(49)
 SWITCH_SUPER_TWISTING = 1
 
-_CENTRES = np.array([-7.0, -5.0, -3.0, -1.0, 0.0, 1.0, 3.0, 5.0, 7.0])  # controllers.fuzzy.CENTRES
+_NEG_INV_WIDTH = -1.0 / WIDTH_SQUARED  # exp(−(x − c)² / 4)
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
@@ -65,12 +67,12 @@ def _memberships(x, out):
     """``μ_a(x) / Σ μ`` of the 9 Gaussians, largest exponent subtracted (fuzzy.normalised_memberships)."""
     dmin = math.inf
     for a in range(9):
-        d = (_CENTRES[a] - x) ** 2
+        d = (CENTRES[a] - x) ** 2
         out[a] = d
         dmin = min(dmin, d)
     total = 0.0
     for a in range(9):
-        w = math.exp((out[a] - dmin) * -0.25)  # exp(−(x − c)² / 4), WIDTH_SQUARED = 4
+        w = math.exp((out[a] - dmin) * _NEG_INV_WIDTH)
         out[a] = w
         total += w
     for a in range(9):
@@ -286,8 +288,7 @@ class FamilyKernel:
         self.switching = SWITCH_SUPER_TWISTING if c.SUPER_TWISTING else SWITCH_SIGN
         jp = np.zeros((n, 7))
         jp[:, J_LAM], jp[:, J_K1], jp[:, J_K2] = p["lam"], p["K1"], p["K2"]
-        jp[:, J_FLS_GAIN] = c.dt * p["Gamma"]  # c = Γ_i dt e2_i (60)
-        jp[:, J_FLS_DECAY] = 1.0 - 2.0 * p["gamma"] * c.dt * p["Gamma"]  # d_i = 1 − 2γ Γ_i dt
+        jp[:, J_FLS_DECAY], jp[:, J_FLS_GAIN] = euler_coefficients(p["Gamma"], p["gamma"], c.dt)  # (60)
         jp[:, J_SWITCH_GAIN] = c._switch_gain() if self.switching == SWITCH_SIGN else 0.0
         jp[:, J_MU1] = p["mu1"] if self.switching == SWITCH_SUPER_TWISTING else 0.0
         self.joint_params = jp
@@ -331,7 +332,7 @@ class FamilyKernel:
         self.ab = np.ascontiguousarray(freq[1:].T.astype(np.int64))
         self.is_cos = phase != 0.0  # phase π/2: cos
         n, nx = self.n, self.n + 1
-        pairs = [(j, k) for j in range(n) for k in range(j, n)]
+        pairs = nom._monomials  # q̇_j q̇_k (j <= k), after the constant 1
         mono = [0] + [(j + 1) * nx + (k + 1) for j, k in pairs]  # entries of x ⊗ x, x = [1, q̇]
         self.mono_j = np.array([0] + [j for j, _ in pairs], dtype=np.int64)
         self.mono_k = np.array([0] + [k for _, k in pairs], dtype=np.int64)

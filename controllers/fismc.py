@@ -119,11 +119,8 @@ class FISMC(ISMC):
         return self.fls.output(Z)
 
     def _switch_gain(self) -> np.ndarray:
-        """``ϑ + ν`` of (30), per joint (the gain of ``sign σ`` in the switching term)."""
+        """``ϑ + ν`` of (30), per joint."""
         return self.params["vartheta"] + self.params["nu"]
-
-    def _switching(self, sigma):
-        return self._switch_gain() * np.sign(sigma)  # (30)
 
     def _advance_parts(self, *, sigma, e2, u, a_total) -> None:
         super()._advance_parts(sigma=sigma, e2=e2, u=u, a_total=a_total)

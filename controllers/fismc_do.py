@@ -74,9 +74,6 @@ class FISMCDO(FISMC):
         """``ε̄ + ν`` of (45), per joint."""
         return self.params["eps_bar"] + self.params["nu"]
 
-    def _switching(self, sigma):
-        return self._switch_gain() * np.sign(sigma)  # (45)
-
     def _advance_parts(self, *, sigma, e2, u, a_total) -> None:
         super()._advance_parts(sigma=sigma, e2=e2, u=u, a_total=a_total)
         self.observer.update(a_total)  # ṗ = −K_o(Γ̂ + Δ̂) (34)

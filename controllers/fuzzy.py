@@ -38,6 +38,7 @@ __all__ = [
     "basis",
     "basis_reference",
     "FuzzyApproximator",
+    "euler_coefficients",
 ]
 
 #: Centres of the 9 Gaussians on every input (Section V).
@@ -91,6 +92,12 @@ def basis_reference(z: np.ndarray) -> np.ndarray:
     return firing / firing.sum()
 
 
+def euler_coefficients(gamma_rate: np.ndarray, leakage: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(d_i, Γ_i dt)`` of the Euler step of (60), ``Ŵ[k + 1] = d_i Ŵ[k] + Γ_i dt e2_i ψ[k]``,
+    with ``d_i = 1 − 2γ Γ_i dt``; per joint."""
+    return 1.0 - 2.0 * leakage * dt * gamma_rate, dt * gamma_rate
+
+
 class FuzzyApproximator:
     """Per-joint FLS ``Ŵ_iᵀψ(Z_i)`` with adaptive law (60), batched over envs.
 
@@ -119,9 +126,8 @@ class FuzzyApproximator:
         self.dt = float(dt)
         self.batch, self.n, self.pending = int(batch), int(n), int(pending)
         Bn = self.batch * self.n
-        self._decay = 1.0 - 2.0 * self.gamma * self.dt * self.Gamma  # d_i, (n,)
+        self._decay, self._gain = euler_coefficients(self.Gamma, self.gamma, self.dt)  # d_i, Γ_i dt, (n,)
         self._decay_r = np.tile(self._decay, self.batch)  # per (env, joint) row
-        self._gain = self.dt * self.Gamma  # Γ_i dt, (n,)
         self._V = np.zeros((Bn, 9, 81))  # [row = (env, joint), c, 9 a + b]: ψ index 81 a + 9 b + c
         self._D = np.ones(Bn)
         self._hp = np.zeros((Bn, self.pending, 81))  # m0 ⊗ m1 of the pending terms

@@ -112,9 +112,13 @@ class ISMC(Controller):
         """``Δ̂`` (acceleration); 0 without DO."""
         return self._zeros
 
+    def _switch_gain(self) -> np.ndarray:
+        """``ρ + ν`` of (21), per joint (the gain of ``sign σ`` in the switching term)."""
+        return self.params["rho"] + self.params["nu"]
+
     def _switching(self, sigma: np.ndarray) -> np.ndarray:
-        """``v`` with ``u_s = −M v``: here ``(ρ + ν) sign σ`` (21)."""
-        return (self.params["rho"] + self.params["nu"]) * np.sign(sigma)
+        """``v`` with ``u_s = −M v``: ``_switch_gain() · sign σ``, (21) here, (30) in FISMC, (45) in FISMC-DO."""
+        return self._switch_gain() * np.sign(sigma)
 
     def _advance_parts(self, *, sigma, e2, u, a_total) -> None:
         """Advance FLS / DO / switching states (subclasses)."""

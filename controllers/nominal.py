@@ -161,7 +161,8 @@ class NominalModel:
         self._phase = np.array(phase)
         F, nx = len(phase), n + 1
         # monomials of m(q̇): 1 and q̇_j q̇_k (j <= k), as entries of x ⊗ x, x = [1, q̇]
-        mono = [0] + [(j + 1) * nx + (k + 1) for j in range(n) for k in range(j, n)]
+        self._monomials = [(j, k) for j in range(n) for k in range(j, n)]
+        mono = [0] + [(j + 1) * nx + (k + 1) for j, k in self._monomials]
         cols = np.array([f * nx * nx + m for f in range(F) for m in mono])
         self._nxx, self._ny, self._ones = nx * nx, n * n + n, {}
         rng = np.random.default_rng(20240560)

@@ -37,8 +37,8 @@ every effect of the library, clipped and malformed actions and a divergence.  De
   Fixed at construction, in the generic step too, and written into the source: the
   action and joint limits, the torque scale of the reward, the control period, the
   clock tolerance, ``max_steps``.  ``info["fault_profile"]`` is the profile at the time
-  the faults were evaluated (``data.time`` before the step), in both steps.  The fast step reads the MuJoCo arrays through views
-  cached at construction (``data.qpos`` builds a new numpy view at every access).
+  the faults were evaluated (``data.time`` before the step), in both steps.  The fast
+  step reads the MuJoCo arrays through views cached at construction (``data.qpos`` builds a new numpy view at every access).
 * A ``float64`` ndarray action of the right shape takes the fast path; anything else
   is converted to ``float64`` first (both steps).
 * A step whose state looks diverged, and the first step of an episode, go through the
