@@ -22,6 +22,9 @@ fault_type_probs:
   # Sensor faults (on the position reading only; envs.effects.SensorFault) may be added
   # here with a probability: sensor_bias, sensor_drift, sensor_freeze, sensor_dropout
   # (see benchmarks/scenarios_sensor.yaml).  The default draws none.
+  # The actuator faults partial_saturation and dead_zone (envs.effects) have probability 0
+  # by default too: add e.g. `partial_saturation: 0.1` and `dead_zone: 0.1` (and lower
+  # the others so that the probabilities sum to 1) to draw them.
 
 gain_range: [0.1, 0.9]        # remaining effectiveness Gamma, uniform
 bias_range: [-30.0, 30.0]     # bias torque, N*m, uniform
@@ -44,3 +47,5 @@ payload_prob: 0.3             # P(a payload change at the flange, at a random on
 payload_mass_range: [0.0, 3.0]     # kg
 sensor_bias_range: [-0.05, 0.05]   # sensor_bias value, rad
 sensor_drift_range: [-0.01, 0.01]  # sensor_drift slope, rad/s
+partial_saturation_fraction_range: [0.1, 0.9]  # partial_saturation: fraction of the range left
+dead_zone_width_range: [0.0, 10.0]             # dead_zone: half-width, N*m

@@ -43,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from envs.effects import fault_magnitude  # each fault type's magnitude (re-exported)
+
 __all__ = ["SUCCESS_RMSE", "cvar", "policy_stats", "fault_magnitude", "fault_class", "rerun_command", "write_report"]
 
 #: Default success threshold on ``rmse_mean`` (rad).
@@ -98,34 +100,6 @@ def policy_stats(rows: Sequence[Mapping[str, Any]], *, success_rmse: float = SUC
         "stability_evaluated": sum(1 for r in rows if r.get("stable") is not None),
         "limit_cycles": sum(1 for r in rows if r.get("limit_cycle") is True),
     }
-
-
-def fault_magnitude(fault: Mapping[str, Any], duration: float) -> tuple[str, float]:
-    """(panel label, magnitude) of one fault spec for the RMSE-against-magnitude figure."""
-    kind = fault["type"]
-    end = duration if fault.get("end") is None else min(float(fault["end"]), duration)
-    active = end - float(fault.get("onset", 0.0))
-    if kind == "gain":
-        return "gain: loss of effectiveness 1 - Gamma", 1.0 - float(fault["value"])
-    if kind == "bias":
-        return "bias: |b| (N m)", abs(float(fault["value"]))
-    if kind == "stuck":
-        return "stuck: time stuck (s)", max(active, 0.0)
-    if kind == "intermittent":
-        if fault["kind"] == "gain":
-            return "intermittent gain: 1 - Gamma", 1.0 - float(fault["value"])
-        return "intermittent bias: |b| (N m)", abs(float(fault["value"]))
-    if kind == "paper_phi1":
-        return "paper phi_1 (71): time active (s)", max(active, 0.0) * float(fault.get("scale", 1.0))
-    if kind == "sensor_bias":
-        return "sensor bias: |offset| (rad)", abs(float(fault["value"]))
-    if kind == "sensor_drift":
-        return "sensor drift: |slope| (rad/s)", abs(float(fault["slope"]))
-    if kind == "sensor_freeze":
-        return "sensor freeze: time frozen (s)", max(active, 0.0)
-    if kind == "sensor_dropout":
-        return "sensor dropout: duty", float(fault["duty"])
-    return f"{kind}", math.nan
 
 
 def fault_class(fault_types: str) -> str:

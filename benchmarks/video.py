@@ -58,6 +58,8 @@ from typing import Any
 
 import numpy as np
 
+from envs.effects import fault_label
+
 HELP = "render policies' episodes offscreen to an MP4, tiled side by side with overlays"
 
 __all__ = [
@@ -483,15 +485,7 @@ class TileRenderer:
 
 def _fault_text(spec: dict) -> str:
     kind, joint = spec.get("type", "?"), spec.get("joint", "?")
-    if kind == "gain":
-        what = f"gain x{spec['value']:g} ({(1 - spec['value']) * 100:.0f}% loss)"
-    elif kind == "bias":
-        value = spec.get("value")
-        what = f"bias {value:+g} N*m" if isinstance(value, (int, float)) else "bias torque"
-    elif kind == "paper_phi1":
-        what = "bias phi1 (71)"
-    else:
-        what = str(kind)
+    what = fault_label(spec)  # each type's label (envs.effects)
     window = f"from {spec.get('onset', 0.0):g} s" + (f" to {spec['end']:g} s" if spec.get("end") is not None else "")
     return f"J{joint} {what} {window}"
 

@@ -21,6 +21,7 @@ __all__ = [
     "JOINT_NAMES",
     "JOINT_LIMITS",
     "ARMATURE",
+    "PUMA_TORQUE_LIMITS",
     "load_model",
     "model_xml",
 ]
@@ -55,6 +56,11 @@ JOINT_LIMITS = np.array(
     ]
 )
 JOINT_LIMITS.flags.writeable = False
+
+#: Approximate continuous joint-torque limits of the real PUMA 560 (N*m), as commonly
+#: quoted in the trajectory-planning literature from Unimation's motor and gear data.
+PUMA_TORQUE_LIMITS = np.array([97.6, 186.4, 89.4, 24.2, 20.1, 21.3])
+PUMA_TORQUE_LIMITS.flags.writeable = False
 
 #: Reflected motor inertia G^2 Jm per joint (kg m^2), as put in the joints' ``armature``.
 ARMATURE = np.array(

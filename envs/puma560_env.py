@@ -14,22 +14,17 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen by default; must precede 
 
 import gymnasium as gym
 import mujoco
+import numba
 import numpy as np
 from gymnasium import spaces
 
-from .effects import paper_disturbances, paper_faults
-from .fast_step import make_fast_step
+from .effects import CMD, EXT, FRICTION, PROFILE, TAU, EffectTable, effect_step, paper_disturbances, paper_faults
 from .host import EffectHost
 from .measurement import Measurement, make_measurement
-from .model import JOINT_LIMITS, JOINT_NAMES, load_model
-from .reference import make_reference
+from .model import JOINT_LIMITS, JOINT_NAMES, PUMA_TORQUE_LIMITS, load_model
+from .reference import PaperReference, make_reference, paper_reference
 
 __all__ = ["Puma560Env", "PUMA_TORQUE_LIMITS", "GENEROUS_TORQUE_LIMITS", "split_observation", "observation_slices"]
-
-#: Approximate continuous joint-torque limits of the real PUMA 560 (N*m), as commonly
-#: quoted in the trajectory-planning literature from Unimation's motor and gear data.
-PUMA_TORQUE_LIMITS = np.array([97.6, 186.4, 89.4, 24.2, 20.1, 21.3])
-PUMA_TORQUE_LIMITS.flags.writeable = False
 
 #: The default action bound: 10x the PUMA limits.  The paper has no input limits
 #: (Section VI); these are far above any torque its Fig. 8 shows.
@@ -42,6 +37,60 @@ _FIELDS = ("q", "qd", "q_d", "qd_d", "qdd_d")
 _BAD_STATE_WARNINGS = tuple(
     int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
 )
+
+
+_F64 = np.dtype(np.float64)
+mj_step = mujoco.mj_step
+_EMPTY = EffectTable([([], [], [])])  # no effects: the kernel only clips the action
+_NAN1 = np.full(1, math.nan)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def finish_step(qpos, qvel, omega, ref, t, eff, scale, lo, hi, vmax, rows, out):
+    """Observation, info rows and reward terms of B envs after a step.
+
+    ``qpos``, ``qvel``: (B, n); ``omega``: (B,), the reference (70)'s frequency (NaN: a
+    custom reference, already in ``ref``); ``ref``: (B, 3, n) q_d, qd_d, qdd_d at the
+    time ``t`` (B,) after the step; ``eff``: (B, 5, n) from :func:`envs.effects.effect_step`.
+    Writes ``rows`` (B, 12, n): q, qd, q_d, qd_d, qdd_d, e = q - q_d, the command, the
+    applied torque, the fault torque, friction, the disturbances, the fault profile; and
+    ``out`` (B, 3): sum(e^2), sum(u^2 scale) and 1.0 where every joint is within
+    ``divergence_velocity`` and ``lo < q < hi`` (0.0: look closer, it may have diverged).
+    """
+    B, n = qpos.shape
+    for b in range(B):
+        if omega[b] == omega[b]:
+            paper_reference(omega[b], t[b], ref[b])
+        r = rows[b]
+        err2 = 0.0
+        cost = 0.0
+        ok = True
+        for i in range(n):
+            p = qpos[b, i]
+            v = qvel[b, i]
+            e = p - ref[b, 0, i]
+            u = eff[b, 0, i]
+            tau = eff[b, 1, i]
+            fr = eff[b, 2, i]
+            r[0, i] = p
+            r[1, i] = v
+            r[2, i] = ref[b, 0, i]
+            r[3, i] = ref[b, 1, i]
+            r[4, i] = ref[b, 2, i]
+            r[5, i] = e
+            r[6, i] = u
+            r[7, i] = tau
+            r[8, i] = tau - u
+            r[9, i] = fr
+            r[10, i] = eff[b, 3, i] - fr
+            r[11, i] = eff[b, 4, i]
+            err2 += e * e
+            cost += u * u * scale[i]
+            if not (-vmax < v < vmax and lo[i] < p < hi[i]):  # NaN compares False
+                ok = False
+        out[b, 0] = err2
+        out[b, 1] = cost
+        out[b, 2] = 1.0 if ok else 0.0
 
 
 def observation_slices(n: int) -> dict[str, slice]:
@@ -349,12 +398,21 @@ class Puma560Env(EffectHost, gym.Env):
         self.action_limits = np.array(limits, dtype=np.float64)
         self.action_space = spaces.Box(-self.action_limits, self.action_limits, dtype=np.float64)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(5 * n,), dtype=np.float64)
-        self._hi = self.action_limits.tolist()
-        self._hi_min = min(self._hi)
-        self._torque_scale = [1.0 / (x * x) for x in PUMA_TORQUE_LIMITS[:n]]
+        self._action_shape = (n,)
+        self._limits2 = self.action_limits.reshape(1, n).copy()
+        self._scale = np.array([1.0 / (x * x) for x in PUMA_TORQUE_LIMITS[:n]])
         self._q_lo = (JOINT_LIMITS[:n, 0] - math.pi).tolist()
         self._q_hi = (JOINT_LIMITS[:n, 1] + math.pi).tolist()
+        self._lo, self._hi_q = np.array(self._q_lo), np.array(self._q_hi)
         self._zeros = [0.0] * n
+        # the kernels' buffers (a batch of one env): effects, times, results
+        self._eff = np.zeros((1, 5, n))
+        self._eff_sub = np.zeros((1, 5, n))
+        self._tbuf, self._tafter = np.zeros(1), np.zeros(1)
+        self._clipped = np.zeros(1, dtype=np.int64)
+        self._ref_buf = np.zeros((1, 3, n))
+        self._omega = np.full(1, math.nan)
+        self._fout = np.zeros((1, 3))
         self._divergence_reward = -self.tracking_weight * 10.0 * n
         self._time_tolerance = 0.5 * self.physics_dt
         self._bind_data()
@@ -372,6 +430,7 @@ class Puma560Env(EffectHost, gym.Env):
         mujoco.mj_resetData(m, d)
         self._restore_plant()
         self._reset_effects(self.np_random, self.physics_dt, self.max_steps * self.n_substeps)
+        self._on_effects_changed()  # the table with the episode's state and random sequences
         q_d, qd_d, _ = self.reference(0.0)
         q0 = np.asarray(q_d, dtype=np.float64)
         qd0 = np.asarray(qd_d, dtype=np.float64)
@@ -401,9 +460,9 @@ class Puma560Env(EffectHost, gym.Env):
         return obs, info
 
     def step(self, action):
-        # One physics sub-step per control period (the default): the unrolled step of
-        # envs.fast_step, bit-identical to _step_generic; otherwise the generic one.
-        # With a measurement model, either is followed by _measured_step's readings.
+        # The effects in one compiled call per physics step (envs.effects.effect_step), or
+        # by the Python loop where an effect is user-defined; then the observation, reward
+        # and info (_finish).  With a measurement model, _measured_step adds the readings.
         out = self._step_impl(self, action)
         if self._collect_frames and self._step_count % self.render_every == 0 and self._step_count < self.max_steps:
             self._take_frame()
@@ -446,110 +505,146 @@ class Puma560Env(EffectHost, gym.Env):
             info["fault_active"] = profile > 0.0
         return measurement.observe(obs, info["t"], self.np_random, sensor, diverged=diverged)
 
-    def _step_generic(self, action):
+    def _step(self, action):
         if self._last_obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        tau_cmd, n_clipped = self._check_action(action)
+        given = action
+        if not (type(action) is np.ndarray and action.shape == self._action_shape and action.dtype is _F64):
+            action = np.array(self._action_values(action))
         m, d = self.model, self.data
-        faults, disturbances, friction = self._faults, self._disturbances, self._friction
+        eff, table, tbuf = self._eff, self._table, self._tbuf
+        tbuf[0] = d.time  # the first physics sub-step's time: info's fault_profile
+        if self._payload_pending:
+            self._apply_due_payloads(tbuf[0])
+        self._effects(action.reshape(1, -1), eff)
+        n_clipped = int(self._clipped[0])
+        if n_clipped < 0:
+            raise ValueError(f"action must be finite (N*m), got {given!r}")
+        mj_step(m, d)
         n_sub = self.n_substeps
-        qfrc = d.qfrc_applied
-        mj_step = mujoco.mj_step
-        zeros = self._zeros
-        t_faults = d.time  # the first physics sub-step's time: info's fault_profile
-        for k in range(n_sub):
-            t = d.time
-            if self._payload_pending:
-                self._apply_due_payloads(t)
-            q = d.qpos.tolist()
-            qd = d.qvel.tolist()
-            if faults:
-                tau = tau_cmd.copy()
-                for f in faults:
-                    f.apply(t, q, qd, tau)
-            else:
-                tau = tau_cmd
-            # Friction and the disturbances add into one list of external torques;
-            # the friction part is kept apart for info.
-            ext = zeros.copy()
-            if friction is not None:
-                friction.torque(t, q, qd, ext)
-            fr = ext.copy() if disturbances else ext
-            for dd in disturbances:
-                dd.torque(t, q, qd, ext)
-            # The motors have gear 1, so the applied torque tau_c and the external
-            # torques enter as one generalised force (one write instead of two).
-            qfrc[:] = [a + b for a, b in zip(tau, ext)]
-            mj_step(m, d)
-            if n_sub > 1:  # report the mean over the control period
-                if k == 0:
-                    sums = [tau, fr, ext]
-                else:
-                    sums = [[a + b for a, b in zip(acc, new)] for acc, new in zip(sums, (tau, fr, ext))]
-                if k == n_sub - 1:
-                    tau, fr, ext = ([x / n_sub for x in acc] for acc in sums)
-        self._step_count += 1
-        t = self._step_count * self.control_dt
-        return self._finish_step(tau_cmd, n_clipped, tau, fr, ext, t, t_faults)
+        if n_sub > 1:  # report the mean over the control period
+            cmd, sub = eff[:, CMD].copy(), self._eff_sub
+            acc = eff[0, TAU : EXT + 1].copy()
+            for _ in range(1, n_sub):
+                tbuf[0] = d.time
+                if self._payload_pending:
+                    self._apply_due_payloads(tbuf[0])
+                self._effects(cmd, sub)
+                mj_step(m, d)
+                acc = acc + sub[0, TAU : EXT + 1]
+            eff[0, TAU : EXT + 1] = acc / n_sub
+        k = self._step_count = self._step_count + 1
+        return self._finish(k, k * self.control_dt)
 
-    def _finish_step(self, tau_cmd: list[float], n_clipped: int, tau: list[float], fr: list[float],
-                     ext: list[float], t: float, t_faults: float, diverged: bool | None = None):
-        """Observation, reward and info after the physics of a step (``diverged``: if known).
-
-        ``t``: the time after the step; ``t_faults``: the simulation time at which the
-        step's first physics sub-step evaluated the faults (``data.time`` before it)."""
-        n = self.active_joints
-        faults, zeros = self._faults, self._zeros
-        qpos = qpos_now = self._qpos.tolist()
-        qvel = qvel_now = self._qvel.tolist()
-        q_d, qd_d, qdd_d = self.reference(t)
-        if diverged is None:
-            diverged = self._diverged(qpos, qvel, t)
-        if diverged:  # the last finite observation, and the error it shows
-            last = self._last_obs
-            qpos = last[:n].tolist()
-            q_d = last[2 * n : 3 * n].tolist()
-        e = [a - b for a, b in zip(qpos, q_d)]
-        err2 = 0.0
-        torque_cost = 0.0
-        for x, u, s in zip(e, tau_cmd, self._torque_scale):
-            err2 += x * x
-            torque_cost += u * u * s
-        r_track = -self.tracking_weight * err2
-        r_torque = -self.torque_weight * torque_cost
-        reward = r_track + r_torque if not diverged else self._divergence_reward
-        # gamma(t) at the start of the control interval: the time the fault torques of
-        # this step were evaluated (the first physics sub-step's), so that fault_active
-        # says whether the faults acted on this step's torques.
-        profile = self._fault_profile(t_faults) if faults else zeros
-        # One allocation per step: the observation and the per-joint info arrays are rows
-        # of one fresh (12, n) array (nothing is shared with the previous step's).
-        per_joint = e + tau_cmd + tau + [a - b for a, b in zip(tau, tau_cmd)] + fr + [a - b for a, b in zip(ext, fr)] + profile
-        if diverged:
-            rows = np.array(self._last_obs.tolist() + per_joint).reshape(12, n)
-            np.nan_to_num(rows, copy=False, nan=0.0, posinf=0.0, neginf=0.0)  # NaN torques of a blow-up
+    def _effects(self, action: np.ndarray, eff: np.ndarray) -> None:
+        """The effects at ``self._tbuf[0]``: the table's by the kernel, else the Python path."""
+        table = self._table
+        if table is not None:
+            effect_step(action, self._limits2, self._tbuf, self._qpos2, self._qvel2, table.codes, table.params,
+                        table.state, table.seg, table.aux, eff, self._qfrc2, self._clipped)
         else:
-            rows = np.array(qpos + qvel + q_d + qd_d + qdd_d + per_joint).reshape(12, n)
-        obs = rows[:5].reshape(5 * n)
+            # the clipping of the kernel (with no effects), then the effects one by one
+            effect_step(action, self._limits2, self._tbuf, self._qpos2, self._qvel2, _EMPTY.codes, _EMPTY.params,
+                        _EMPTY.state, _EMPTY.seg, _EMPTY.aux, eff, self._qfrc2, self._clipped)
+            if self._clipped[0] >= 0:
+                self._python_effects(float(self._tbuf[0]), eff)
+
+    def _python_effects(self, t: float, eff: np.ndarray) -> None:
+        """The Python path, for envs with a user-defined effect (a subclass, a callable
+        bias): the effect objects' methods in the order of :func:`envs.effects.effect_step`
+        (the built-in ones run their compiled function), into ``eff`` and ``qfrc_applied``."""
+        n = self.active_joints
+        q = self._qpos.tolist()
+        qd = self._qvel.tolist()
+        tau = eff[0, CMD].tolist()
+        profile = [0.0] * n
+        for f in self._faults:
+            f.apply(t, q, qd, tau)
+            g = f.profile(t)
+            i = f.index
+            if g > profile[i]:
+                profile[i] = g
+        # friction and the disturbances add into one list; the friction part is kept for info
+        ext = [0.0] * n
+        if self._friction is not None:
+            self._friction.torque(t, q, qd, ext)
+        fr = ext.copy()
+        for dd in self._disturbances:
+            dd.torque(t, q, qd, ext)
+        eff[0, TAU], eff[0, FRICTION], eff[0, EXT], eff[0, PROFILE] = tau, fr, ext, profile
+        self._qfrc[:] = [a + b for a, b in zip(tau, ext)]
+
+    def _finish(self, k: int, t: float):
+        """Observation, reward and info after the physics of step ``k`` (time ``t``)."""
+        n = self.active_joints
+        rows = np.empty((1, 12, n))  # the observation and info's arrays: one fresh array per step
+        ref = self._ref_buf
+        if self._omega[0] != self._omega[0]:  # NaN: a custom reference
+            ref[0] = self._reference(t)
+        self._tafter[0] = t
+        out = self._fout
+        finish_step(self._qpos2, self._qvel2, self._omega, ref, self._tafter, self._eff, self._scale, self._lo,
+                    self._hi_q, self.divergence_velocity, rows, out)
+        err2, cost, ok = out[0].tolist()
+        if not ok or k == 1 or abs(self.data.time - t) > self._time_tolerance:
+            # the bounds, the step-1 warning test or the clock: the full test decides
+            qpos, qvel = self._qpos.tolist(), self._qvel.tolist()
+            if self._diverged(qpos, qvel, t):
+                return self._diverged_step(qpos, qvel, t)
+        r = rows[0]
+        obs = r[:5].reshape(5 * n)
         self._last_obs = obs
+        r_track = -self.tracking_weight * err2
+        r_torque = -self.torque_weight * cost
         info = {
             "t": t,
-            "tracking_error": rows[5],
-            "commanded_torque": rows[6],
-            "applied_torque": rows[7],
-            "fault_torque": rows[8],
-            "friction_torque": rows[9],
-            "disturbance_torque": rows[10],
-            "fault_profile": rows[11],
-            "fault_active": rows[11] > 0.0,
-            "action_clipped": n_clipped,
-            "diverged": diverged,
-            "divergence_cause": self._divergence_cause(qpos_now, qvel_now, t) if diverged else None,
+            "tracking_error": r[5],
+            "commanded_torque": r[6],
+            "applied_torque": r[7],
+            "fault_torque": r[8],
+            "friction_torque": r[9],
+            "disturbance_torque": r[10],
+            "fault_profile": r[11],
+            "fault_active": r[11] > 0.0,
+            "action_clipped": int(self._clipped[0]),
+            "diverged": False,
+            "divergence_cause": None,
             "reward_tracking": r_track,
             "reward_torque": r_torque,
         }
-        truncated = self._step_count >= self.max_steps and not diverged
-        return obs, reward, diverged, truncated, info
+        return obs, r_track + r_torque, False, k >= self.max_steps, info
+
+    def _diverged_step(self, qpos_now: list[float], qvel_now: list[float], t: float):
+        """The result of a diverged step: the last finite observation and the error it
+        shows, non-finite torques of the blow-up read 0."""
+        n = self.active_joints
+        last = self._last_obs
+        rows = np.empty((1, 12, n))
+        finish_step(last[:n].reshape(1, n), last[n : 2 * n].reshape(1, n), _NAN1, last[2 * n :].reshape(1, 3, n),
+                    self._tafter, self._eff, self._scale, self._lo, self._hi_q, self.divergence_velocity, rows,
+                    self._fout)
+        err2, cost, _ = self._fout[0].tolist()
+        np.nan_to_num(rows, copy=False, nan=0.0, posinf=0.0, neginf=0.0)  # NaN torques of a blow-up
+        r = rows[0]
+        obs = r[:5].reshape(5 * n)
+        self._last_obs = obs
+        info = {
+            "t": t,
+            "tracking_error": r[5],
+            "commanded_torque": r[6],
+            "applied_torque": r[7],
+            "fault_torque": r[8],
+            "friction_torque": r[9],
+            "disturbance_torque": r[10],
+            "fault_profile": r[11],
+            "fault_active": r[11] > 0.0,
+            "action_clipped": int(self._clipped[0]),
+            "diverged": True,
+            "divergence_cause": self._divergence_cause(qpos_now, qvel_now, t),
+            "reward_tracking": -self.tracking_weight * err2,
+            "reward_torque": -self.torque_weight * cost,
+        }
+        return obs, self._divergence_reward, True, False, info
 
     def render(self):
         """``rgb_array``: the current frame; ``rgb_array_list``: the frames taken since the
@@ -623,18 +718,6 @@ class Puma560Env(EffectHost, gym.Env):
     def joint_names(self) -> tuple[str, ...]:
         return JOINT_NAMES[: self.active_joints]
 
-    def _check_action(self, action) -> tuple[list[float], int]:
-        """The action as a list of floats clipped to the limits, and how many were clipped."""
-        n = self.active_joints
-        if type(action) is np.ndarray and action.shape == (n,) and action.dtype == np.float64:
-            values = action.tolist()
-        else:
-            values = self._action_values(action)
-        # the sum is NaN or inf if any value is (min and max would skip a NaN)
-        if math.isfinite(sum(values)) and -self._hi_min <= min(values) and max(values) <= self._hi_min:
-            return values, 0
-        return self._clip_values(values, action)
-
     def _action_values(self, action) -> list[float]:
         """A non-ndarray (or mis-shaped) action as a list of ``n`` floats, or ValueError."""
         n = self.active_joints
@@ -649,21 +732,6 @@ class Puma560Env(EffectHost, gym.Env):
         if arr.shape != (n,):
             raise ValueError(f"Action dimension mismatch. Expected ({n},), found {arr.shape}")
         return arr.astype(np.float64).tolist()
-
-    def _clip_values(self, values: list[float], action: Any = None) -> tuple[list[float], int]:
-        """``values`` clipped to the action limits and how many were clipped; ValueError
-        (showing ``action``) if any is NaN or infinite."""
-        if not all(map(math.isfinite, values)):  # per value: the sum of finite values can overflow
-            raise ValueError(f"action must be finite (N*m), got {values if action is None else action!r}")
-        clipped = 0
-        for i, (x, h) in enumerate(zip(values, self._hi)):
-            if x > h:
-                values[i] = h
-                clipped += 1
-            elif x < -h:
-                values[i] = -h
-                clipped += 1
-        return values, clipped
 
     def _observation(self, t: float) -> np.ndarray:
         q_d, qd_d, qdd_d = self.reference(t)
@@ -742,13 +810,14 @@ class Puma560Env(EffectHost, gym.Env):
         m.body_sameframe[self._flange] = sameframe
 
     #: Attributes derived from ``self.data`` and the effects, rebuilt after unpickling.
-    _DERIVED = ("_qpos", "_qvel", "_qfrc", "_fast_constants", "_step_impl")
+    _DERIVED = ("_qpos", "_qvel", "_qfrc", "_qpos2", "_qvel2", "_qfrc2", "_table", "_step_impl")
 
     def _bind_data(self) -> None:
-        # Views into self.data (a `data.qpos` access builds a new view every time), which
-        # the generated step reads in one go.
+        # Views into self.data (a `data.qpos` access builds a new view every time); the
+        # (1, n) ones are the kernels' batch of one env.
+        n = self.active_joints
         self._qpos, self._qvel, self._qfrc = self.data.qpos, self.data.qvel, self.data.qfrc_applied
-        self._fast_constants = (self.model, self.data, self._qpos, self._qvel, self._qfrc)
+        self._qpos2, self._qvel2, self._qfrc2 = (x.reshape(1, n) for x in (self._qpos, self._qvel, self._qfrc))
         self._on_effects_changed()
 
     def __getstate__(self) -> dict[str, Any]:
@@ -761,17 +830,20 @@ class Puma560Env(EffectHost, gym.Env):
         self.__dict__.update(state)
         self._bind_data()
 
-    #: Whether step() may use the generated step of envs.fast_step (False: always the
-    #: generic one; the tests compare the two).
-    _fast_step_enabled = True
+    #: Whether the built-in effects run in the kernel (False: always the Python path; the
+    #: tests compare the two).
+    _kernel_enabled = True
 
     def _on_effects_changed(self) -> None:
-        # With one physics sub-step per control period, step() runs a step generated for
-        # the installed effects (envs.fast_step); it is regenerated whenever they change.
-        if "_fast_constants" not in self.__dict__:
-            return  # still in __init__: _bind_data generates it once, at the end
-        fast = make_fast_step(self) if self.n_substeps == 1 and self._fast_step_enabled else None
-        inner = fast or type(self)._step_generic
+        # The effect table of the kernel (None: a user-defined effect, the Python path),
+        # rebuilt whenever the effects change and at every reset.
+        if "_qpos2" not in self.__dict__:
+            return  # still in __init__: _bind_data builds it once, at the end
+        groups = (self._faults, [] if self._friction is None else [self._friction], self._disturbances)
+        kernel = self._kernel_enabled and all(e.kernel_code() is not None for part in groups for e in part)
+        self._table = EffectTable([groups]) if kernel else None
+        self._omega[0] = self._reference.omega if isinstance(self._reference, PaperReference) else math.nan
+        inner = type(self)._step
         self._step_impl = inner if self._sensing() is None else _measured_step(inner)
 
     def _on_payloads_changed(self) -> None:
@@ -837,8 +909,7 @@ def open_viewer(model: mujoco.MjModel, data: mujoco.MjData):
 
 
 def _measured_step(inner):
-    """``inner`` (the fast or the generic step) followed by the measurement model: one
-    function for both, so that they stay bit-identical with a measurement too."""
+    """``inner`` (the env's step) followed by the measurement model."""
 
     def step(self, action):
         obs, reward, terminated, truncated, info = inner(self, action)

@@ -19,12 +19,30 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+import numba
 import numpy as np
 
-__all__ = ["PaperReference", "make_reference", "READINGS"]
+__all__ = ["PaperReference", "make_reference", "paper_reference", "READINGS"]
 
 #: angular frequency (rad/s) of each reading of (70)
 READINGS = {"pi_t_over_5": math.pi / 5.0, "literal": 1.0 / (5.0 * math.pi)}
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def paper_reference(w, t, out):
+    """(70) at time ``t`` with angular frequency ``w`` into ``out`` (3, n): rows q_d, qd_d,
+    qdd_d; joints 4-6 (if any) at 0.  Compiled, so that the env's step kernel calls it."""
+    a = w * t
+    c, s = math.cos(a), math.sin(a)
+    # cos(a + pi/2) = -sin a, sin(a + pi/2) = cos a
+    out[0, 0], out[0, 1], out[0, 2] = c - 1.0, -s, c - 1.0
+    out[1, 0], out[1, 1], out[1, 2] = -w * s, -w * c, -w * s
+    w2 = w * w
+    out[2, 0], out[2, 1], out[2, 2] = -w2 * c, w2 * s, -w2 * c
+    for i in range(3, out.shape[1]):
+        out[0, i] = 0.0
+        out[1, i] = 0.0
+        out[2, i] = 0.0
 
 
 class PaperReference:
@@ -40,18 +58,12 @@ class PaperReference:
             raise ValueError(f"reference reading must be one of {sorted(READINGS)}, got {reading!r}")
         self.reading = reading
         self.omega = READINGS[reading]
-        self._pad = [0.0] * (active_joints - 3)
+        self.active_joints = active_joints
 
     def __call__(self, t: float) -> tuple[list[float], list[float], list[float]]:
-        w = self.omega
-        a = w * t
-        c, s = math.cos(a), math.sin(a)
-        # cos(a + pi/2) = -sin a, sin(a + pi/2) = cos a
-        pad = self._pad
-        q = [c - 1.0, -s, c - 1.0, *pad]
-        qd = [-w * s, -w * c, -w * s, *pad]
-        w2 = w * w
-        qdd = [-w2 * c, w2 * s, -w2 * c, *pad]
+        out = np.empty((3, self.active_joints))
+        paper_reference(self.omega, float(t), out)
+        q, qd, qdd = out.tolist()
         return q, qd, qdd
 
     def __repr__(self) -> str:

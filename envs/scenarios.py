@@ -26,6 +26,8 @@ overridden, e.g. from a YAML file):
 | payload_prob, payload_mass_range | 0.3, [0, 3] kg | a payload change at a random onset |
 | sensor_bias_range | [-0.05, 0.05] | sensor_bias value, rad (position reading) |
 | sensor_drift_range | [-0.01, 0.01] | sensor_drift slope, rad/s |
+| partial_saturation_fraction_range | [0.1, 0.9] | partial_saturation fraction of the range (declared by the type) |
+| dead_zone_width_range | [0.0, 10.0] | dead_zone half-width, N*m (declared by the type) |
 
 Sensor faults (``sensor_bias``, ``sensor_drift``, ``sensor_freeze``, ``sensor_dropout``,
 :class:`envs.effects.SensorFault`) are drawn only when ``fault_type_probs`` gives them a
@@ -36,6 +38,14 @@ actuator faults (freeze and dropout are abrupt; dropout windows use ``period_ran
 readings (:mod:`envs.measurement`).
 
 Joints are uniform over the active joints (phi_1 is always on joint 1).
+
+Each fault type draws its own fields (its ``sample`` in :mod:`envs.effects`).  The
+actuator faults ``partial_saturation`` (fraction ~ U(``partial_saturation_fraction_range``),
+default [0.1, 0.9]) and ``dead_zone`` (width ~ U(``dead_zone_width_range``), default
+[0, 10] N*m) have probability 0 by default (so the default sweep is unchanged); give
+them one in ``fault_type_probs`` to draw them, e.g.
+``{"fault_type_probs": {"gain": 0.3, "bias": 0.2, "stuck": 0.1, "intermittent": 0.1,
+"paper_phi1": 0.1, "partial_saturation": 0.1, "dead_zone": 0.1}}``.
 """
 
 from __future__ import annotations
@@ -48,9 +58,12 @@ from typing import Any
 
 import numpy as np
 
-from .effects import PAYLOAD_MAX_KG
+from .effects import FAULT_TYPES, PAYLOAD_MAX_KG, SENSOR_FAULT_TYPES
 
 __all__ = ["ScenarioSampler", "DEFAULT_DISTRIBUTION", "scenario_id"]
+
+#: The fault types the sampler can draw, each by its ``sample`` (envs.effects).
+_SAMPLED = {**FAULT_TYPES, **SENSOR_FAULT_TYPES}
 
 DEFAULT_DISTRIBUTION: dict[str, Any] = {
     "n_faults_probs": [0.1, 0.6, 0.3],
@@ -76,9 +89,27 @@ DEFAULT_DISTRIBUTION: dict[str, Any] = {
     "sensor_bias_range": [-0.05, 0.05],
     "sensor_drift_range": [-0.01, 0.01],
 }
+#: The keys of the types that declare their own (``distribution`` in envs.effects):
+#: ranges of the types the default draws with probability 0.
+_TYPE_BOUNDS: dict[str, tuple[float | None, float | None]] = {}
+for _cls in _SAMPLED.values():
+    for _key, (_default, _bounds) in _cls.distribution.items():
+        DEFAULT_DISTRIBUTION[_key] = list(_default)
+        _TYPE_BOUNDS[_key] = _bounds
 
-_FAULT_TYPES = ("gain", "bias", "stuck", "intermittent", "paper_phi1",
-                "sensor_bias", "sensor_drift", "sensor_freeze", "sensor_dropout")
+_FAULT_TYPES = tuple(_SAMPLED)
+
+
+class _Draw:
+    """What a type's ``sample`` reads: the drawn joint, onset, rate and end, ``u(key)``
+    (uniform on a range of the distribution) and the generator."""
+
+    def __init__(self, rng, distribution, joint, onset, rate, end):
+        self.rng, self._d = rng, distribution
+        self.joint, self.onset, self.rate, self.end = joint, onset, rate, end
+
+    def u(self, key: str) -> float:
+        return float(self.rng.uniform(*self._d[key]))
 
 
 def _check_prob(value: Any, key: str) -> float:
@@ -147,7 +178,7 @@ class ScenarioSampler:
                   "sine_amplitude_range": (None, None), "sine_frequency_range": (0.0, None),
                   "random_std_range": (0.0, None), "random_bandwidth_range": (1e-6, None),
                   "payload_mass_range": (0.0, PAYLOAD_MAX_KG), "bias_range": (None, None),
-                  "sensor_bias_range": (None, None), "sensor_drift_range": (None, None)}
+                  "sensor_bias_range": (None, None), "sensor_drift_range": (None, None), **_TYPE_BOUNDS}
         for key, (lo, hi) in bounds.items():
             dist[key] = _check_range(dist[key], key, lo, hi)
         self.distribution = dist
@@ -160,7 +191,7 @@ class ScenarioSampler:
         faults = []
         for _ in range(n_faults):
             kind = self._fault_types[int(rng.choice(len(self._fault_types), p=self._fault_probs))]
-            joint = 1 if kind == "paper_phi1" else int(rng.integers(1, active_joints + 1))
+            joint = int(rng.integers(1, active_joints + 1)) if _SAMPLED[kind].sample_joint else 1
             onset = round(u("onset_range") * duration, 3)
             end = None
             if rng.uniform() < d["end_prob"]:
@@ -168,34 +199,7 @@ class ScenarioSampler:
                 # reaching 0 would otherwise give end == onset after the rounding)
                 end = round(onset + max(u("fault_duration_range"), 1e-3), 3)
             rate = None if rng.uniform() < d["abrupt_prob"] else round(u("rate_range"), 3)
-            if kind == "gain":
-                spec = {"type": "gain", "joint": joint, "value": round(u("gain_range"), 3), "onset": onset,
-                        "rate": rate, "end": end}
-            elif kind == "bias":
-                spec = {"type": "bias", "joint": joint, "value": round(u("bias_range"), 3), "onset": onset,
-                        "rate": rate, "end": end}
-            elif kind == "stuck":
-                spec = {"type": "stuck", "joint": joint, "onset": onset, "end": end}
-            elif kind == "intermittent":
-                sub = "gain" if rng.uniform() < 0.5 else "bias"
-                value = round(u("gain_range") if sub == "gain" else u("bias_range"), 3)
-                spec = {"type": "intermittent", "joint": joint, "kind": sub, "value": value,
-                        "period": round(u("period_range"), 3), "duty": round(u("duty_range"), 3),
-                        "onset": onset, "end": end}
-            elif kind == "sensor_bias":
-                spec = {"type": "sensor_bias", "joint": joint, "value": round(u("sensor_bias_range"), 4),
-                        "onset": onset, "rate": rate, "end": end, "channel": "q"}
-            elif kind == "sensor_drift":
-                spec = {"type": "sensor_drift", "joint": joint, "slope": round(u("sensor_drift_range"), 5),
-                        "onset": onset, "rate": rate, "end": end, "channel": "q"}
-            elif kind == "sensor_freeze":
-                spec = {"type": "sensor_freeze", "joint": joint, "onset": onset, "end": end, "channel": "q"}
-            elif kind == "sensor_dropout":
-                spec = {"type": "sensor_dropout", "joint": joint, "period": round(u("period_range"), 3),
-                        "duty": round(u("duty_range"), 3), "onset": onset, "end": end, "channel": "q"}
-            else:
-                spec = {"type": "paper_phi1", "joint": 1, "onset": onset, "rate": rate, "end": end, "scale": 1.0}
-            faults.append(spec)
+            faults.append(_SAMPLED[kind].sample(_Draw(rng, d, joint, onset, rate, end)))
         disturbances = []
         if rng.uniform() < d["paper_load_prob"]:
             disturbances.append({"type": "paper_load", "scale": 1.0})

@@ -206,9 +206,25 @@ def special_hashes() -> dict[str, str]:
     return out
 
 
+def sampler_hash() -> str:
+    """SHA-256 of 1000 scenarios of envs.ScenarioSampler (the default distribution and one
+    with every sensor fault), as JSON in the order the sampler writes the keys."""
+    from envs.scenarios import ScenarioSampler
+
+    out = []
+    for dist in (None, {"fault_type_probs": {"gain": 0.2, "sensor_bias": 0.2, "sensor_drift": 0.2,
+                                             "sensor_freeze": 0.2, "sensor_dropout": 0.2}}):
+        s = ScenarioSampler(dist)
+        rng = np.random.default_rng(5)
+        for k in range(500):
+            out.append(s.sample(rng, duration=40.0, active_joints=3 if k % 2 else 6))
+    return hashlib.sha256(json.dumps(out).encode()).hexdigest()
+
+
 def all_hashes() -> dict[str, str]:
     out = {name: case_hash(name) for name in CASES}
     out.update(special_hashes())
+    out["sampler"] = sampler_hash()
     return out
 
 

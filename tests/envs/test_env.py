@@ -261,11 +261,11 @@ def test_divergence_terminates_with_finite_observation(kwargs, action, first_bad
         pytest.fail("no divergence detected")
 
 
-@pytest.mark.parametrize("fast", [True, False])
-def test_divergence_cause_is_in_info(fast, monkeypatch):
+@pytest.mark.parametrize("kernel", [True, False])
+def test_divergence_cause_is_in_info(kernel, monkeypatch):
     """Issue 12, 8: MuJoCo's bad-state warning (printed on stderr) is also info["divergence_cause"],
-    in the generic and in the generated step; None on every step that did not diverge."""
-    monkeypatch.setattr(envs.Puma560Env, "_fast_step_enabled", fast)
+    in the kernel and in the Python path; None on every step that did not diverge."""
+    monkeypatch.setattr(envs.Puma560Env, "_kernel_enabled", kernel)
     env = envs.Puma560Env(duration=0.05, action_limits=[1e12] * 3)
     env.reset(seed=0)
     _, _, term, _, info = env.step(np.zeros(3))

@@ -21,7 +21,7 @@ def with_(base, **changes):
 
 
 @pytest.mark.parametrize("spec, match", [
-    ({"type": "explode", "joint": 1}, r"unknown type 'explode'; allowed types: \['bias', 'gain'"),
+    ({"type": "explode", "joint": 1}, r"unknown type 'explode'; allowed types: \['bias', 'dead_zone', 'gain'"),
     ({"joint": 1, "value": 0.5}, r"unknown type None; allowed types"),
     (with_(GAIN, joint=0), r"joint must be an integer joint number 1-6, got 0"),
     (with_(GAIN, joint=7), r"joint must be an integer joint number 1-6, got 7"),
@@ -102,13 +102,13 @@ def test_bad_actions(env, action, match):
         env.step(action)
 
 
-@pytest.mark.parametrize("fast", [True, False])
+@pytest.mark.parametrize("kernel", [True, False])
 @pytest.mark.parametrize("action", [[1e308] * 3, [-1e308, 1e308, 1.7976931348623157e308], np.full(3, 1e308)])
-def test_huge_finite_actions_are_clipped(action, fast, monkeypatch):
+def test_huge_finite_actions_are_clipped(action, kernel, monkeypatch):
     """Issue 12, 6: [1e308]*3 sums to inf but every value is finite: clipped to the limits, not refused."""
     from envs.puma560_env import GENEROUS_TORQUE_LIMITS
 
-    monkeypatch.setattr(envs.Puma560Env, "_fast_step_enabled", fast)
+    monkeypatch.setattr(envs.Puma560Env, "_kernel_enabled", kernel)
     e = envs.Puma560Env(duration=0.01)
     e.reset(seed=0)
     _, _, _, _, info = e.step(action)

@@ -101,13 +101,12 @@ def test_same_seed_same_readings_and_no_shared_memory():
     (None, [{"type": "sensor_drift", "joint": 2, "slope": 0.5, "onset": 0.05, "rate": 3.0},
             {"type": "gain", "joint": 3, "value": 0.5, "onset": 0.1}]),
 ])
-def test_fast_and_generic_step_bit_identical_with_measurement(measurement, faults):
+def test_kernel_and_python_path_bit_identical_with_measurement(measurement, faults):
     kw = {"measurement": measurement, "faults": faults, "duration": 0.3}
     fast, generic = Puma560Env(**kw), Puma560Env(**kw)
-    generic._fast_step_enabled = False
+    generic._kernel_enabled = False
     generic._on_effects_changed()
-    assert fast._step_impl.inner is not Puma560Env._step_generic
-    assert generic._step_impl.inner is Puma560Env._step_generic
+    assert fast._table is not None and generic._table is None
     for (oa, ia), (ob, ib) in zip(_roll(fast, 299), _roll(generic, 299)):
         assert oa.tobytes() == ob.tobytes()
         assert ia.keys() == ib.keys()

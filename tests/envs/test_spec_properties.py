@@ -58,6 +58,11 @@ _FIELDS = {
     "intermittent": {"joint": joints, "kind": st.sampled_from(["gain", "bias"]), "value": real,
                      "period": st.one_of(st.floats(0, 0.01), positive), "duty": st.floats(0, 1), "onset": times,
                      "end": st.one_of(times, st.none())},
+    "partial_saturation": {"joint": joints, "fraction": st.floats(-0.5, 1.5), "onset": times,
+                           "rate": st.one_of(positive, st.none()), "end": st.one_of(times, st.none()),
+                           "limit": st.one_of(positive, st.none())},
+    "dead_zone": {"joint": joints, "width": real, "onset": times, "rate": st.one_of(positive, st.none()),
+                  "end": st.one_of(times, st.none())},
     "paper_load": {"scale": real},
     "constant": {"joint": joints, "value": real},
     "sine": {"joint": joints, "amplitude": real, "frequency": real, "phase": real},
@@ -70,7 +75,7 @@ _FIELDS = {
 }
 
 
-_OPTIONAL = ("rate", "end", "scale", "phase", "com")
+_OPTIONAL = ("rate", "end", "scale", "phase", "com", "limit")
 
 
 def _spec(kind: str):
