@@ -4,9 +4,13 @@ The local pool forks its workers from a ``forkserver`` preloaded with the sweep'
 (:func:`benchmarks.sweep._local_context`).  Importing modules is not all a worker pays
 for before its first task: the compiled controller step is loaded by numba at its first
 call (about 0.2 s) and the nominal model's regressor is fitted at the first controller
-built.  Doing both here, in the fork server, gives every forked worker them for free.
+built; the env's compiled step (envs.effects.effect_step and finish_step) is loaded at
+its first reset and step.  Doing all of it here, in the fork server, gives every forked
+worker them for free.
 """
 
 from controllers.compiled import warm_up
+from envs.puma560_env import warm_up as warm_up_env
 
 warm_up()
+warm_up_env()

@@ -5,8 +5,8 @@ assumes: Remark 5).  A *measurement model* replaces ``q`` and ``qd`` of the
 observation by sensor readings; the true state moves to ``info["q_true"]`` and
 ``info["qd_true"]``, and the reward, ``info["tracking_error"]`` and the divergence
 test keep using the true state.  It is applied after the physics of a step, in one
-function (:meth:`Measurement.observe`) shared by the generic and the generated step
-(:mod:`envs.fast_step`), so both stay bit-identical with or without it.
+function (:meth:`Measurement.observe`), whether the effects ran in the kernel or in the
+Python path (:mod:`envs.effects`).
 
 Spec (``Puma560Env(measurement=...)``; a JSON object, every field optional)
 ------------------------------------------------------------------------------

@@ -18,7 +18,18 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
-from .effects import CMD, EXT, FRICTION, PROFILE, TAU, EffectTable, effect_step, paper_disturbances, paper_faults
+from .effects import (
+    CMD,
+    EXT,
+    FRICTION,
+    PROFILE,
+    TAU,
+    BiasFault,
+    EffectTable,
+    effect_step,
+    paper_disturbances,
+    paper_faults,
+)
 from .host import EffectHost
 from .measurement import Measurement, make_measurement
 from .model import JOINT_LIMITS, JOINT_NAMES, PUMA_TORQUE_LIMITS, load_model
@@ -889,6 +900,17 @@ class Puma560Env(EffectHost, gym.Env):
             # The compiler flagged the inertial frame as aligned with the body frame, and
             # MuJoCo then ignores body_iquat: the rotated principal axes need the general path.
             m.body_sameframe[b] = int(mujoco.mjtSameFrame.mjSAMEFRAME_NONE)
+
+
+def warm_up() -> None:
+    """Load (or compile) the env's compiled functions: a reset and a step of an env with
+    every kind of effect table, so that a worker's first episode does not pay for it."""
+    env = Puma560Env(faults="paper", duration=0.002)
+    env.reset(seed=0)
+    env.step(np.zeros(3))
+    env.add_effect(BiasFault(1, value=lambda t, q, qd, tau: 0.0))  # the Python path
+    env.reset(seed=0)
+    env.step(np.zeros(3))
 
 
 def open_viewer(model: mujoco.MjModel, data: mujoco.MjData):

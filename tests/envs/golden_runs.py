@@ -1,5 +1,5 @@
 """Golden closed-loop runs of ``puma560 run``: SHA-256 of the saved trajectory (every
-array of the ``.npz``) for several configurations, recorded with the code of main at
+array of the ``.npz``, and its metadata without the wall time) for several configurations, recorded with the code of main at
 dc07dac (before the effect kernel).  Slow (about a minute): run by hand,
 
     .venv/bin/python tests/envs/golden_runs.py           # compare with golden_runs.json
@@ -54,6 +54,10 @@ def run_hash(args: list[str]) -> str:
         with np.load(path, allow_pickle=False) as z:
             for key in sorted(z.files):
                 a = z[key]
+                if key == "__meta__":  # without the wall time
+                    meta = json.loads(str(a))
+                    meta.pop("wall_s", None)
+                    a = np.array(json.dumps(meta, sort_keys=True))
                 h.update(key.encode() + a.dtype.str.encode() + a.tobytes())
         return h.hexdigest()
 

@@ -156,7 +156,7 @@ def test_random_torque_variance_from_the_first_sample(bandwidth):
 
 
 def test_random_torque_first_env_steps_have_the_intended_variance():
-    """The same through the env (generic and fast step read the same sequence): the
+    """The same through the env (the kernel reads the sequence the disturbance drew): the
     disturbance of the first two control steps over many reset seeds has variance std^2."""
     std, bandwidth, n = 1.5, 20.0, 4000
     env = gym.make("Puma560-v0", friction=None, disturbances=[{"type": "random", "joint": 2, "std": std,
