@@ -316,15 +316,9 @@ def scenario_forcing_hz(scenario: Mapping[str, Any]) -> list[float]:
     disturbance's frequency, and ``k / period`` (k = 1..10) of each intermittent fault (a
     periodic on/off window)."""
     from benchmarks.metrics import FORCED_HARMONICS
+    from envs.effects import forcing_hz
 
-    lines: list[float] = []
-    for d in scenario.get("disturbances", []):
-        if d.get("type") == "sine" and float(d.get("frequency", 0.0) or 0.0) > 0:
-            lines.append(float(d["frequency"]))
-    for f in scenario.get("faults", []):
-        if f.get("type") == "intermittent" and float(f.get("period", 0.0) or 0.0) > 0:
-            lines += [k / float(f["period"]) for k in range(1, FORCED_HARMONICS + 1)]
-    return lines
+    return forcing_hz(scenario, FORCED_HARMONICS)  # each type's lines (envs.effects)
 
 
 def scenario_recovery(metrics: Mapping[str, Any]) -> tuple[float | None, bool | None]:

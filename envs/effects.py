@@ -124,6 +124,7 @@ __all__ = [
     "time_profile",
     "fault_label",
     "fault_magnitude",
+    "forcing_hz",
 ]
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -262,6 +263,12 @@ class _Spec:
         """(panel label, magnitude) for the sweep report's RMSE-against-magnitude figure;
         ``active``: the time the fault is active in the episode, s."""
         return f"{cls.type}", math.nan
+
+    @classmethod
+    def forcing_hz(cls, spec: Mapping[str, Any], harmonics: int) -> list[float]:
+        """The periodic lines (Hz) the effect forces, for the sweep's limit-cycle test
+        (:func:`benchmarks.sweep.scenario_forcing_hz`); none by default."""
+        return []
 
     @classmethod
     def sample(cls, draw: Any) -> dict[str, Any]:
@@ -661,6 +668,11 @@ class IntermittentFault(ActuatorFault):
                 1.0 if self.kind == "gain" else 0.0]
 
     @classmethod
+    def forcing_hz(cls, spec, harmonics):
+        period = float(spec.get("period", 0.0) or 0.0)  # the on/off windows: k / period
+        return [k / period for k in range(1, harmonics + 1)] if period > 0 else []
+
+    @classmethod
     def magnitude(cls, spec, active):
         if spec["kind"] == "gain":
             return "intermittent gain: 1 - Gamma", 1.0 - float(spec["value"])
@@ -1005,6 +1017,11 @@ class SineTorque(Disturbance):
 
     def _derive(self):
         self._omega = 2.0 * math.pi * self.frequency
+
+    @classmethod
+    def forcing_hz(cls, spec, harmonics):
+        frequency = float(spec.get("frequency", 0.0) or 0.0)
+        return [frequency] if frequency > 0 else []
 
     def params(self):
         return [self.index, self.amplitude, self._omega, self.phase]
@@ -1576,6 +1593,18 @@ def fault_label(spec: Mapping[str, Any]) -> str:
     unknown type."""
     cls = {**FAULT_TYPES, **SENSOR_FAULT_TYPES}.get(spec.get("type"))
     return str(spec.get("type", "?")) if cls is None else cls.label(spec)
+
+
+def forcing_hz(scenario: Mapping[str, Any], harmonics: int) -> list[float]:
+    """The periodic lines (Hz) a scenario's disturbances and then its faults force (each
+    type's ``forcing_hz``: a sine's frequency, an intermittent fault's ``k / period``)."""
+    lines: list[float] = []
+    for group, types in (("disturbances", DISTURBANCE_TYPES), ("faults", {**FAULT_TYPES, **SENSOR_FAULT_TYPES})):
+        for spec in scenario.get(group, []):
+            cls = types.get(spec.get("type"))
+            if cls is not None:
+                lines += cls.forcing_hz(spec, harmonics)
+    return lines
 
 
 def fault_magnitude(spec: Mapping[str, Any], duration: float) -> tuple[str, float]:

@@ -277,3 +277,20 @@ def test_sampler_draws_the_new_types_only_when_asked():
         else:
             assert 0.0 <= spec["width"] <= 10.0
     assert kinds == {"partial_saturation", "dead_zone"}
+
+
+def test_registry_answers_for_every_type():
+    """What the rest of the code asks of a type comes from its declaration: the labels of
+    the video, the sweep report's magnitudes and the forced lines of the sweep."""
+    assert fx.fault_label({"type": "gain", "joint": 2, "value": 0.15}) == "gain x0.15 (85% loss)"
+    assert fx.fault_label({"type": "bias", "value": -3}) == "bias -3 N*m"
+    assert fx.fault_label({"type": "stuck"}) == "stuck"
+    assert fx.fault_label({"type": "no_such"}) == "no_such"
+    assert fx.fault_magnitude({"type": "stuck", "onset": 10.0, "end": None}, 40.0) == ("stuck: time stuck (s)", 30.0)
+    label, mag = fx.fault_magnitude({"type": "no_such"}, 40.0)
+    assert label == "no_such" and math.isnan(mag)
+    scenario = {"faults": [{"type": "intermittent", "period": 0.5}, {"type": "gain"}],
+                "disturbances": [{"type": "sine", "frequency": 2.0}, {"type": "paper_load"}]}
+    assert fx.forcing_hz(scenario, 3) == [2.0, 2.0, 4.0, 6.0]
+    for cls in fx.FAULT_TYPES.values():  # every actuator fault type can be drawn and labelled
+        assert cls.sample is not fx.ActuatorFault.sample and cls.code is not None
