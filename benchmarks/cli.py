@@ -68,6 +68,7 @@ SUBCOMMANDS = {
     "paper": "benchmarks.paper",
     "run": "benchmarks.run",
     "tune": "benchmarks.tune",
+    "validate": "benchmarks.validate",
     "train": "benchmarks.rl.train",
     "video": "benchmarks.video",
     "sweep": "benchmarks.sweep",

@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["EpisodeResult", "evaluate", "make_env"]
+__all__ = ["EpisodeResult", "evaluate", "evaluate_batch", "make_env"]
 
 
 @dataclass
@@ -546,3 +546,99 @@ def _run(policy, env, *, seed, duration, record, progress, policy_name, env_id, 
         qd_measured=QDM[sl] if measured else None,
         qd_estimate=VEL[sl] if track_velocity else None,
     )
+
+
+def evaluate_batch(policy: Any, envs: list[Any], *, seeds: list[int | None], policy_name: str | None = None) -> list[EpisodeResult]:
+    """Run one deterministic episode on each of ``envs`` with ONE batched policy: the loop of
+    :func:`evaluate` (``record=False``), with the policy called once per step on the stacked
+    observations ``(B, 5 n)`` (SB3's batched ``predict``; a controller keeps per-env state, see
+    :mod:`controllers.base`).  Used by ``puma560 tune`` and ``puma560 validate``, whose cost is
+    dominated by many short episodes: a numpy law's call costs about the same for 1 and for 16
+    rows, so batching the scenarios of a candidate divides its share of the step time by B.
+
+    Each env stops at its own end (truncation or divergence); a finished env's row keeps being
+    fed its last observation, and its actions are ignored.  The results equal those of
+    :func:`evaluate` ``(record=False)`` on each env (``tests/benchmarks/test_evaluate.py``
+    checks it bit for bit).  Envs with a measurement model (``info["q_true"]``) are refused:
+    use :func:`evaluate`.
+    """
+    envs = list(envs)
+    seeds = list(seeds)
+    if not envs or len(seeds) != len(envs):
+        raise ValueError(f"evaluate_batch needs a non-empty list of envs and one seed per env, found {len(envs)} envs "
+                         f"and {len(seeds)} seeds")
+    if not callable(getattr(policy, "predict", None)):
+        raise ValueError(f"policy must have a predict(observation, state, episode_start, deterministic) method, found {type(policy).__name__}")
+    if policy_name is None:
+        policy_name = getattr(policy, "name", None) or type(policy).__name__
+    B = len(envs)
+    starts = [time.perf_counter()] * B
+    obs0 = []
+    T = []
+    for env, seed in zip(envs, seeds):
+        o, info = env.reset(seed=seed)
+        if "q_true" in info:
+            raise ValueError("evaluate_batch does not support envs with a measurement model; use evaluate()")
+        obs0.append(np.asarray(o, dtype=np.float64))
+        max_steps = _attr(env, "max_steps", None)
+        if max_steps is None:
+            raise ValueError("evaluate_batch needs envs with max_steps (Puma560Env)")
+        T.append(max(int(max_steps), 1))
+    n = obs0[0].shape[0] // 5
+    if any(o.shape != (5 * n,) for o in obs0):
+        raise ValueError("evaluate_batch: every env must have the same observation layout (5 n,)")
+    obs = np.stack(obs0)
+    bufs = [{key: np.empty((T[i], n)) for key in ("q", "qd", "q_d", "qd_d", "tau", "prof")} for i in range(B)]
+    times = [np.empty(T[i]) for i in range(B)]
+    rewards = [np.empty(T[i]) for i in range(B)]
+    steps = [0] * B
+    diverged = [False] * B
+    walls = [0.0] * B
+    active = list(range(B))
+    state = None
+    episode_start = np.ones(B, dtype=bool)
+    not_start = np.zeros(B, dtype=bool)
+    predict = policy.predict
+    s1, s2, s3, s4 = slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n), slice(3 * n, 4 * n)
+    while active:
+        actions, state = predict(obs, state=state, episode_start=episode_start, deterministic=True)
+        episode_start = not_start
+        actions = np.asarray(actions, dtype=np.float64).reshape(B, n)
+        still = []
+        for i in active:
+            o, r, terminated, truncated, info = envs[i].step(actions[i])
+            k = steps[i]
+            b = bufs[i]
+            times[i][k] = info["t"]
+            rewards[i][k] = r
+            b["q"][k] = o[s1]
+            b["qd"][k] = o[s2]
+            b["q_d"][k] = o[s3]
+            b["qd_d"][k] = o[s4]
+            b["tau"][k] = info["commanded_torque"]
+            b["prof"][k] = info["fault_profile"]
+            obs[i] = o
+            steps[i] = k + 1
+            if terminated or truncated or steps[i] >= T[i]:
+                diverged[i] = bool(info.get("diverged", False))
+                walls[i] = time.perf_counter() - starts[i]
+            else:
+                still.append(i)
+        active = still
+    out = []
+    for i, env in enumerate(envs):
+        k = steps[i]
+        b = bufs[i]
+        high = getattr(getattr(env, "action_space", None), "high", None)
+        limits = np.asarray(high, dtype=np.float64).reshape(-1).copy() if high is not None and np.size(high) == n else None
+        kwargs = dict(getattr(getattr(env, "spec", None), "kwargs", None) or {})
+        env_id = getattr(getattr(env, "spec", None), "id", None) or type(getattr(env, "unwrapped", env)).__name__
+        out.append(EpisodeResult(
+            t=times[i][:k], q=b["q"][:k], qd=b["qd"][:k], q_d=b["q_d"][:k], qd_d=b["qd_d"][:k], tau=b["tau"][:k],
+            applied_torque=None, fault_torque=None, friction_torque=None, disturbance_torque=None,
+            fault_profile=b["prof"][:k], fault_active=b["prof"][:k] > 0.0, signals={},
+            q_initial=obs0[i][s1].copy(), qd_initial=obs0[i][s2].copy(), reward=rewards[i][:k], diverged=diverged[i],
+            steps=k, control_dt=float(_attr(env, "control_dt")), wall_s=walls[i], policy_name=str(policy_name),
+            env_id=str(env_id), env_kwargs=json.loads(json.dumps(kwargs, default=str)), seed=seeds[i],
+            action_limits=limits))
+    return out

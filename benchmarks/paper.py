@@ -8,7 +8,9 @@ two scenarios of Section V,
 * ``fault``:  ``Puma560Fault-v0``, the same plus the faults (71),
 
 for each parameter set (``paper``: Table I; ``tuned``: ``controllers/tuned_params.json``,
-skipped with a note in the report while that file does not exist), and for each actuator
+skipped with a note in the report while that file does not exist; under the ``puma`` limits
+the ``tuned`` rows load that file's ``tuned_puma`` set, tuned under those limits, and say so in
+``params_entry``), and for each actuator
 mode (the env's ``action_limits``: ``generous``, 10x the PUMA's rated torques, the paper's
 setting; ``puma``, the rated torques; every row has ``actuator_limits``).  Each run is one
 deterministic episode through :func:`benchmarks.evaluate.evaluate`.
@@ -105,6 +107,21 @@ def lumped_disturbance(result: Any) -> np.ndarray:
     return out
 
 
+def tuned_entry(params: Any, mode: str, policy: str) -> Any:
+    """The entry of ``controllers/tuned_params.json`` a row of set ``params`` loads: under the
+    PUMA limits (``mode == "puma"``) the ``tuned`` rows load ``tuned_puma`` (tuned under those
+    limits by ``puma560 tune``) where the file has it for ``policy``; otherwise ``params`` itself."""
+    if params != "tuned" or mode != "puma":
+        return params
+    import controllers
+
+    try:
+        table = json.loads(controllers.TUNED_PARAMS_PATH.read_text())
+    except (OSError, ValueError):
+        return params
+    return "tuned_puma" if policy in (table.get("tuned_puma") or {}) else params
+
+
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``{"scenario", "env_id", "env_kwargs", "policy", "params", "seed", "duration",
     "trace", "progress", "position", "fault_onsets"}`` (optional ``"overrides"``, ``"trace_signals"``:
@@ -118,7 +135,8 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     env = make_env(job["env_id"], job.get("env_kwargs") or {}, duration=job["duration"])
     try:
         params = job["params"]
-        policy = load_policy(job["policy"], env, params=params if is_controller(job["policy"]) else "paper")
+        entry = tuned_entry(params, (job.get("env_kwargs") or {}).get("action_limits", "generous"), job["policy"])
+        policy = load_policy(job["policy"], env, params=entry if is_controller(job["policy"]) else "paper")
         if job.get("overrides"):  # sensitivity runs: the set's values with some replaced
             import controllers
 
@@ -143,6 +161,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         "do_error_rms": None,
         "do_true_rms": None,
         "parameters": _jsonable_params(policy),
+        "params_entry": entry,
     }
     trace = None
     if "disturbance_estimate" in result.signals and "fls_output" in result.signals:

@@ -285,6 +285,6 @@ def kwargs_for(policy: str, policy_kwargs: dict[str, Any] | None, policies: list
 def policy_options(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
     """``(params, policy_kwargs)`` from the options of :func:`add_policy_options`."""
     params = getattr(args, "params", "paper")
-    if params not in ("paper", "tuned"):
-        raise ValueError(f"--params must be 'paper' or 'tuned', found {params!r}")
+    if params not in ("paper", "tuned", "tuned_puma"):
+        raise ValueError(f"--params must be 'paper', 'tuned' or 'tuned_puma', found {params!r}")
     return params, parse_policy_kwargs(getattr(args, "policy_kwargs", None))

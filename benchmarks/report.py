@@ -529,6 +529,10 @@ def render_report(rows: list[dict], meta: dict, mechanism: dict, paper_data: dic
     from .bound import render_bound_section
 
     L += render_bound_section(all_rows)
+    # -- issue 15: held-out validation of the tuned sets (the committed benchmarks/validation_summary.json)
+    from .validate import render_validation_section
+
+    L += render_validation_section(all_rows)
 
     # -- Beyond the paper: measurement (benchmarks.measurement; measurement.json) --
     if measurement:

@@ -73,8 +73,8 @@ def run_one(policy: str, env_id: str, *, params: str = "paper", env_kwargs: dict
     from .metrics import episode_metrics, velocity_rmse
     from .policies import is_controller, is_factory_spec, load_policy
 
-    if params not in ("paper", "tuned"):
-        raise ValueError(f"params must be 'paper' or 'tuned', found {params!r}")
+    if params not in ("paper", "tuned", "tuned_puma"):
+        raise ValueError(f"params must be 'paper', 'tuned' or 'tuned_puma', found {params!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be an integer >= 0 (numpy's seeds are non-negative), found {seed!r}")
     if duration is not None and not (isinstance(duration, (int, float)) and duration > 0):

@@ -1,287 +1,583 @@
-"""``puma560 tune``: one documented, equal-budget gain search for every controller.
+"""``puma560 tune``: Optuna gain search of every controller, one study per (controller, actuator mode).
 
-The paper chose its gains "based on trial and error" and names "obtaining the
-optimal parameters" as future work (Section VI).  This is that search, run the
-same way for every controller so that the ``tuned`` comparison stays fair:
+The paper chose its gains "based on trial and error" and names "obtaining the optimal
+parameters" as future work (Section VI).  This is that search, run the same way for every
+controller so that the ``tuned`` comparison stays fair.
 
-* **Search space.**  Each controller's main gains (:data:`SEARCH_SPACE`), each
-  log-uniform over ``[value / 10, value * 10]`` around its Table I value (or its
-  documented default where Table I is silent).  Every other parameter stays at
-  its ``paper`` value.
-* **Budget.**  The same number of candidates for every controller
-  (``--trials``, default 18), in two phases: two thirds global (candidate 0 is
-  the ``paper`` set itself, the others log-uniform draws), then one third local,
-  log-normal perturbations (sigma = ln(10)/4) of the phase-1 best, kept in the
-  range.  One seeded generator per controller and phase, from ``--seed`` and the
-  controller's name.
-* **Objective.**  The geometric mean, over ``--scenarios`` training scenarios,
-  of the mean joint RMSE (rad) (:func:`objective_of`); a diverged episode (or a
-  candidate the law rejects) scores ``DIVERGED_PENALTY``.  The
-  training scenarios are draws of :class:`envs.ScenarioSampler` (its default
-  distribution: random gain, bias, stuck and intermittent faults, abrupt or
-  incipient, with random disturbances and payloads) on ``Puma560-v0``'s plant
-  (friction (68)), ``--duration`` s long, seeded from ``--seed + 1``.  The
-  search never sees the two evaluation scenarios (``Puma560-v0`` and
-  ``Puma560Fault-v0`` over 40 s).
-* **Result.**  The best candidate per controller goes to
-  ``controllers/tuned_params.json``, which ``make_controller(name, env,
-  params="tuned")`` loads; its ``_meta`` entry records the procedure, the
-  seeds, the budget, the versions and every candidate's score.
+Studies
+    One Optuna study per controller and actuator mode (``generous``: the ``tuned`` set, 10x the
+    PUMA's rated torques, the paper's setting; ``puma``: the ``tuned_puma`` set, the rated
+    torques), named ``<controller>-<mode>``, all in one database: by default the SQLite file
+    ``<out>/tune.db`` (``--storage URL`` for a shared one, e.g. PostgreSQL: workers on several
+    machines then tune the same studies).  A rerun continues every study up to ``--trials``
+    finished trials (``optuna-dashboard sqlite:///results/tune/tune.db`` opens it).  The studies
+    are independent and distributed over ``--workers`` processes; each study is sequential.
+Sampler
+    TPE (default), CMA-ES or random (``--sampler``).  Trial ``k`` of a study is drawn by a
+    sampler seeded with ``(seed, controller, mode, k)`` (:func:`trial_seed`), so a study is
+    deterministic for a given seed and resuming it draws exactly what an uninterrupted run would.
+    Trial 0 is the ``paper`` set (Table I, or the documented default), enqueued.
+Budget
+    The same for every controller: ``--trials`` (default 150) finished trials (complete or
+    pruned) on the same training suite.
+Search ranges
+    :data:`SEARCH_SPACE`: log-uniform ranges, mostly ``[x/10, 10x]`` around the paper value
+    ``x``; the observer gain ``K_o`` spans ``[0.55, 250]`` (the floor is (40)'s
+    ``lambda_min(K_o) > 1/2``; the ceiling contains the design rule ``K_o,design / g_min``
+    of :func:`benchmarks.mechanism.design_rule_k_o`: 33.3 at ``g_min = 0.15``, 50 at the
+    suite's ``g_min = 0.1``, with room above).  Every other parameter stays at its paper value.
+Training suite
+    :func:`training_suite`: 16 scenarios of ``--duration`` s (default 5), one per stratum of
+    :data:`STRATA`, each drawn from :class:`envs.ScenarioSampler` with the stratum's overrides of
+    the default distribution and the seed ``[seed + 1, stratum index, attempt]``.  Fault onsets
+    lie in ``[0.3, 1.0]`` s, so that the stability test's window (from 2 s after the last onset
+    to the end, :func:`benchmarks.metrics.stability`) is at least 2 s long.
+Objective (minimised, rad)
+    Per scenario ``s``: ``r_s`` = the worst-joint RMSE (``rmse_max``), capped at 1 rad (a
+    diverged run scores 1 rad); ``u_s`` = 1 if the run is not ``stable``; ``c_s`` = the
+    chattering, the largest over the joints of the mean ``|Δτ_j|`` per control step divided
+    by the joint's rated torque (:data:`envs.puma560_env.PUMA_TORQUE_LIMITS`).  Over the
+    scenarios scored::
+
+        J = 0.5 mean(r) + 0.5 CVaR_0.25(r) + W_UNSTABLE mean(u) + W_CHATTER max(0, mean(c) / C_BOUND - 1)
+
+    ``CVaR_0.25`` is the mean of the worst quarter of ``r`` (rounded up), ``W_UNSTABLE`` =
+    0.2 rad, ``C_BOUND`` = 0.01 (a mean step of 1 % of the rated torque per millisecond),
+    ``W_CHATTER`` = 0.01 rad.  A candidate the law rejects at construction scores
+    :data:`FAILED_OBJECTIVE`.
+Pruning
+    The suite is scored in rungs (:data:`RUNGS`: 1, 3, 4 and 8 scenarios, the hardest first),
+    each rung's scenarios in one batched loop (:func:`benchmarks.evaluate.evaluate_batch`).
+    After each rung the running ``J`` is reported; the trial is pruned (a) by Optuna's
+    ``PercentilePruner`` (10th percentile, 5 start-up trials: worse than nine tenths of
+    the trials at the same rung), or (b) by the hard rule: it had more diverged or limit-cycle
+    episodes so far than the best complete trial of the study on the same scenarios.
+Result
+    ``<out>/tuned_params.json`` (or ``--params-file``, e.g. ``controllers/tuned_params.json``,
+    which ``make_controller(name, env, params="tuned" | "tuned_puma")`` loads): each
+    controller's best complete trial per mode, and ``_meta`` per set and controller (sampler,
+    trials, seed, the suite, the objective, wall time, versions).  ``<out>/trials.json``: every
+    trial's per-scenario scores; ``<out>/pareto.png``: tracking against chattering.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
 import time
 import zlib
-from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-HELP = "equal-budget random search of every controller's gains on randomised fault scenarios"
+HELP = "Optuna gain search of every controller (one study per controller and actuator mode) on a stratified fault suite"
 
-__all__ = ["SEARCH_SPACE", "DIVERGED_PENALTY", "training_scenarios", "candidates", "tune", "add_arguments", "main"]
+__all__ = ["SEARCH_SPACE", "STRATA", "RUNGS", "ACTUATOR_MODES", "SET_NAMES", "training_suite", "suite_scenarios",
+           "paper_values", "score_scenarios", "objective", "run_study", "tune", "pareto_figure", "trial_seed",
+           "add_arguments", "main"]
 
-#: controller -> the parameters searched (log-uniform over [x/10, 10x] around the paper value)
-SEARCH_SPACE: dict[str, tuple[str, ...]] = {
-    "pid": ("Kp", "Ki", "Kd"),
-    "pid_joint": ("Kp", "Ki", "Kd"),
-    "ctc": ("Kp", "Kd"),
-    "nftsmc": ("k1", "k2", "rho_hat0", "nu"),
-    "ismc": ("lam", "K1", "K2", "rho"),
-    "fismc": ("lam", "K1", "K2", "vartheta", "Gamma"),
-    "fismc_do": ("lam", "K1", "K2", "K_o", "eps_bar"),
-    "afismc_do": ("lam", "K1", "K2", "K_o", "mu1", "v0"),
+#: controller -> {parameter: (low, high)}, each searched log-uniformly.  Mostly [x/10, 10x]
+#: around the paper value x (Table I, or the documented default); K_o spans [0.55, 250]
+#: (module docstring).
+SEARCH_SPACE: dict[str, dict[str, tuple[float, float]]] = {
+    "pid": {"Kp": (20.0, 20000.0), "Ki": (1.0, 10000.0), "Kd": (1.0, 300.0)},
+    "pid_joint": {"Kp": (20.0, 20000.0), "Ki": (1.0, 10000.0), "Kd": (1.0, 300.0)},
+    "ctc": {"Kp": (20.0, 20000.0), "Kd": (1.0, 300.0)},
+    "nftsmc": {"k1": (1.0, 100.0), "k2": (0.5, 50.0), "rho_hat0": (1.0, 100.0), "nu": (0.01, 1.0)},
+    "ismc": {"lam": (0.5, 50.0), "K1": (0.3, 30.0), "K2": (0.3, 30.0), "rho": (1.0, 100.0)},
+    "fismc": {"lam": (0.5, 50.0), "K1": (0.3, 30.0), "K2": (0.3, 30.0), "vartheta": (0.8, 80.0), "Gamma": (0.2, 20.0)},
+    "fismc_do": {"lam": (0.5, 50.0), "K1": (0.3, 30.0), "K2": (0.3, 30.0), "K_o": (0.55, 250.0), "eps_bar": (0.1, 10.0)},
+    "afismc_do": {"lam": (0.5, 50.0), "K1": (0.3, 30.0), "K2": (0.3, 30.0), "K_o": (0.55, 250.0), "mu1": (1.0, 100.0),
+                  "v0": (0.3, 30.0)},
 }
 
-#: search range factor: [value / RANGE_FACTOR, value * RANGE_FACTOR]
-RANGE_FACTOR = 10.0
+#: actuator mode (the env's ``action_limits``) -> the parameter set it tunes
+ACTUATOR_MODES = ("generous", "puma")
+SET_NAMES = {"generous": "tuned", "puma": "tuned_puma"}
 
-#: lower bounds that the laws themselves impose, above the range's: (40) needs lambda_min(K_o) > 1/2
-FLOORS = {"K_o": 0.55}
+#: Onsets of the training faults, s (module docstring: the stability window stays >= 2 s).
+ONSET_S = (0.3, 1.0)
+#: Development rates of the incipient faults (4), 1/s: at 1.5 1/s a fault reaches 95 % of its
+#: size 2 s after its onset, inside a 5-s episode.
+RATE_RANGE = (1.5, 5.0)
 
-#: share of the candidates drawn globally (phase 1); the rest perturb the phase-1 best (phase 2)
-GLOBAL_FRACTION = 2.0 / 3.0
+#: The strata of the training suite, in scoring order (hardest first: the rungs prune on them):
+#: name -> (overrides of envs.scenarios.DEFAULT_DISTRIBUTION, the joint every fault must be on
+#: or None).  Every stratum keeps the default's paper load (69) (``paper_load_prob`` 1) and the
+#: plant's friction (68); its sine/noise disturbances are the default's unless overridden.
+_ONE = [0.0, 1.0, 0.0]
+_TWO = [0.0, 0.0, 1.0]
+STRATA: dict[str, tuple[dict[str, Any], int | None]] = {
+    "loe_j2_abrupt": ({"n_faults_probs": _ONE, "fault_type_probs": {"gain": 1.0}, "gain_range": [0.1, 0.2],
+                       "abrupt_prob": 1.0, "end_prob": 0.0}, 2),
+    "combo_loe_bias": ({"n_faults_probs": _TWO, "fault_type_probs": {"gain": 0.5, "bias": 0.5},
+                        "gain_range": [0.1, 0.5], "bias_range": [-50.0, 50.0], "end_prob": 0.0}, None),
+    "loe_j1_abrupt": ({"n_faults_probs": _ONE, "fault_type_probs": {"gain": 1.0}, "gain_range": [0.1, 0.2],
+                       "abrupt_prob": 1.0, "end_prob": 0.0}, 1),
+    "loe_j3_abrupt": ({"n_faults_probs": _ONE, "fault_type_probs": {"gain": 1.0}, "gain_range": [0.1, 0.2],
+                       "abrupt_prob": 1.0, "end_prob": 0.0}, 3),
+    "loe_j2_incipient": ({"n_faults_probs": _ONE, "fault_type_probs": {"gain": 1.0}, "gain_range": [0.1, 0.2],
+                          "abrupt_prob": 0.0, "rate_range": [1.5, 5.0], "end_prob": 0.0}, 2),
+    "bias_pos": ({"n_faults_probs": _ONE, "fault_type_probs": {"bias": 1.0}, "bias_range": [30.0, 50.0],
+                  "end_prob": 0.0}, None),
+    "bias_neg": ({"n_faults_probs": _ONE, "fault_type_probs": {"bias": 1.0}, "bias_range": [-50.0, -30.0],
+                  "end_prob": 0.0}, None),
+    "stuck": ({"n_faults_probs": _ONE, "fault_type_probs": {"stuck": 1.0}, "end_prob": 1.0,
+               "fault_duration_range": [0.2, 1.0]}, None),
+    "loe_j1_incipient": ({"n_faults_probs": _ONE, "fault_type_probs": {"gain": 1.0}, "gain_range": [0.1, 0.2],
+                          "abrupt_prob": 0.0, "rate_range": [1.5, 5.0], "end_prob": 0.0}, 1),
+    "loe_j3_incipient": ({"n_faults_probs": _ONE, "fault_type_probs": {"gain": 1.0}, "gain_range": [0.1, 0.2],
+                          "abrupt_prob": 0.0, "rate_range": [1.5, 5.0], "end_prob": 0.0}, 3),
+    "intermittent": ({"n_faults_probs": _ONE, "fault_type_probs": {"intermittent": 1.0}, "gain_range": [0.1, 0.5],
+                      "bias_range": [-50.0, 50.0], "period_range": [0.5, 2.0], "end_prob": 0.0}, None),
+    "combo_phi1_loe": ({"n_faults_probs": _TWO, "fault_type_probs": {"paper_phi1": 0.5, "gain": 0.5},
+                        "gain_range": [0.1, 0.5], "end_prob": 0.0}, None),
+    "combo_any": ({"n_faults_probs": _TWO, "fault_type_probs": {"gain": 0.3, "bias": 0.3, "stuck": 0.2,
+                                                                 "intermittent": 0.2},
+                   "gain_range": [0.1, 0.9], "bias_range": [-50.0, 50.0], "end_prob": 0.5,
+                   "fault_duration_range": [0.2, 1.0], "period_range": [0.5, 2.0]}, None),
+    "payload_loe": ({"n_faults_probs": _ONE, "fault_type_probs": {"gain": 1.0}, "gain_range": [0.3, 0.9],
+                     "end_prob": 0.0, "payload_prob": 1.0, "payload_mass_range": [1.0, 3.0]}, None),
+    "payload": ({"n_faults_probs": [1.0, 0.0, 0.0], "payload_prob": 1.0, "payload_mass_range": [1.0, 3.0]}, None),
+    "load_sine": ({"n_faults_probs": [1.0, 0.0, 0.0], "sine_prob": 1.0, "payload_prob": 0.0}, None),
+}
 
-#: objective value of a diverged training episode, rad
-DIVERGED_PENALTY = 10.0
+#: Scenarios scored per rung (the suite in :data:`STRATA` order); sums to len(STRATA).
+RUNGS = (1, 3, 4, 8)
+
+#: Objective weights (module docstring).
+W_UNSTABLE = 0.2
+W_CHATTER = 0.01
+C_BOUND = 0.01
+CVAR_ALPHA = 0.25
+#: Worst-joint RMSE cap and the score of a diverged run, rad.
+RMSE_CAP = 1.0
+#: Objective of a candidate the law rejects at construction (e.g. (40)), rad.
+FAILED_OBJECTIVE = 2.0
+#: Pruner: the PercentilePruner's percentile and start-up trials (module docstring).
+PRUNE_PERCENTILE = 10.0
+PRUNE_STARTUP = 5
+#: Default training episode length, s.
+DEFAULT_DURATION = 5.0
+DEFAULT_TRIALS = 150
 
 
-def _paper_values(name: str) -> dict[str, float]:
+def paper_values(name: str) -> dict[str, float]:
+    """The paper (Table I or default) value of each searched parameter of ``name``."""
     import controllers
 
     cls = controllers.controller_class(name)
-    out = {}
-    for key in SEARCH_SPACE[name]:
-        default = cls.PARAMETERS[key].default
-        out[key] = float(np.asarray(default, dtype=float).reshape(-1)[0])
-    return out
-
-
-def candidates(name: str, trials: int, seed: int) -> list[dict[str, float]]:
-    """The ``trials`` candidate parameter sets of ``name``: the paper set, then random ones."""
     if name not in SEARCH_SPACE:
         raise ValueError(f"no search space for controller {name!r}; tunable: {sorted(SEARCH_SPACE)}")
-    paper = _paper_values(name)
-    rng = np.random.default_rng([seed, zlib.crc32(name.encode())])
-    out = [dict(paper)]
-    log_f = math.log(RANGE_FACTOR)
-    for _ in range(trials - 1):
-        cand = {}
-        for key, value in paper.items():
-            if value == 0.0:
-                cand[key] = float(rng.uniform(0.0, 1.0))
-            else:
-                cand[key] = max(float(value * math.exp(rng.uniform(-log_f, log_f))), FLOORS.get(key, 0.0))
-        if name in ("pid", "pid_joint"):
-            # keep the characteristic polynomial s^3 + Kd s^2 + Kp s + Ki Hurwitz-feasible
-            cand["Ki"] = min(cand["Ki"], 0.9 * cand["Kp"] * cand["Kd"])
-        out.append(cand)
-    return out
+    return {key: float(np.asarray(cls.PARAMETERS[key].default, dtype=float).reshape(-1)[0]) for key in SEARCH_SPACE[name]}
 
 
-def local_candidates(name: str, centre: dict[str, float], count: int, seed: int) -> list[dict[str, float]]:
-    """``count`` log-normal perturbations (sigma = ln(RANGE_FACTOR) / 4) of ``centre``,
-    kept inside the search range."""
-    paper = _paper_values(name)
-    rng = np.random.default_rng([seed, zlib.crc32(name.encode()), 2])
-    log_f = math.log(RANGE_FACTOR)
-    out = []
-    for _ in range(count):
-        cand = {}
-        for key, value in centre.items():
-            lo, hi = max(paper[key] / RANGE_FACTOR, FLOORS.get(key, 0.0)), paper[key] * RANGE_FACTOR
-            cand[key] = float(min(max(value * math.exp(rng.normal(0.0, log_f / 4.0)), lo), hi)) if value else value
-        if name in ("pid", "pid_joint"):
-            cand["Ki"] = min(cand["Ki"], 0.9 * cand["Kp"] * cand["Kd"])
-        out.append(cand)
-    return out
+def _is_paper_scenario(scen: dict[str, Any]) -> bool:
+    """True when the scenario is one of the paper's two evaluation scenarios (Puma560-v0:
+    the load (69) alone; Puma560Fault-v0: the load and the faults (71))."""
+    from envs.effects import paper_faults
+
+    key = lambda specs: sorted(json.dumps(s, sort_keys=True) for s in specs)  # noqa: E731
+    load_only = key(scen["disturbances"]) == key([{"type": "paper_load", "scale": 1.0}])
+    return load_only and (not scen["faults"] or key(scen["faults"]) == key(paper_faults()))
 
 
-def training_scenarios(n: int, seed: int, duration: float) -> list[dict[str, Any]]:
-    """``n`` scenarios from the default :class:`envs.ScenarioSampler`, seeded from ``seed``."""
+def suite_scenarios(strata: dict[str, tuple[dict[str, Any], int | None]], seed: int, duration: float,
+                    per_stratum: int = 1, onset_s: tuple[float, float] = ONSET_S) -> list[dict[str, Any]]:
+    """``per_stratum`` draws of each stratum: ``{"name", "stratum", "duration", "faults",
+    "disturbances"}``.  Draw ``i`` of stratum number ``j`` is the first of
+    ``ScenarioSampler(overrides).sample(default_rng([seed, j, i, attempt]))``, attempt = 0, 1, ...,
+    whose faults are all on the stratum's joint (if it has one) and that is not a paper
+    evaluation scenario.  The onsets (faults and payloads) lie in ``onset_s`` (s)."""
     import envs
 
-    sampler = envs.ScenarioSampler()
-    return [sampler.sample(np.random.default_rng([seed, i]), duration=duration, active_joints=3) for i in range(n)]
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and 0 < duration <= 20.0):
+        raise ValueError(f"duration must be in (0, 20] s, found {duration!r}")
+    lo, hi = onset_s
+    if not (0 <= lo <= hi < duration):
+        raise ValueError(f"onset_s must satisfy 0 <= low <= high < duration, found {onset_s!r}")
+    out = []
+    for j, (stratum, (overrides, joint)) in enumerate(strata.items()):
+        sampler = envs.ScenarioSampler({"onset_range": [lo / duration, hi / duration], "rate_range": list(RATE_RANGE),
+                                        **overrides})
+        for i in range(per_stratum):
+            for attempt in range(1000):
+                scen = sampler.sample(np.random.default_rng([seed, j, i, attempt]), duration=duration, active_joints=3)
+                if joint is not None and any(f["joint"] != joint for f in scen["faults"]):
+                    continue
+                if _is_paper_scenario(scen):
+                    continue
+                break
+            else:  # pragma: no cover - the strata are drawable
+                raise ValueError(f"stratum {stratum!r}: no admissible draw in 1000 attempts")
+            out.append({"name": f"{stratum}#{i}", "stratum": stratum, "duration": float(duration), **scen})
+    return out
 
 
-def _score(task: tuple[str, dict[str, float], dict[str, Any], float, int]) -> float:
-    """Objective of one (controller, candidate, scenario): mean joint RMSE or the penalty."""
-    name, params, scenario, duration, seed = task
+def training_suite(seed: int = 0, duration: float = DEFAULT_DURATION) -> list[dict[str, Any]]:
+    """The 16-scenario training suite (one draw per stratum of :data:`STRATA`), seeded from ``seed + 1``."""
+    return suite_scenarios(STRATA, seed + 1, duration)
+
+
+def scenario_score(metrics: dict[str, Any], dt: float) -> dict[str, Any]:
+    """``{"rmse", "unstable", "limit_cycle", "diverged", "chatter"}`` of one episode's metrics
+    (:func:`benchmarks.metrics.episode_metrics`); see the module docstring."""
+    from envs.puma560_env import PUMA_TORQUE_LIMITS
+
+    diverged = bool(metrics["diverged"])
+    r = float(metrics["rmse_max"])
+    r = RMSE_CAP if diverged or not math.isfinite(r) else min(r, RMSE_CAP)
+    ch = np.asarray(metrics["chattering"], dtype=float)
+    ch = ch * dt / PUMA_TORQUE_LIMITS[: ch.size]
+    c = float(np.max(ch)) if np.all(np.isfinite(ch)) else 1.0
+    return {"rmse": r, "unstable": metrics["stable"] is False, "limit_cycle": bool(metrics["limit_cycle"]),
+            "diverged": diverged, "chatter": c, "stable": metrics["stable"]}
+
+
+def objective(scores: list[dict[str, Any]]) -> float:
+    """``J`` of the module docstring over the scenarios scored so far."""
+    r = np.array([s["rmse"] for s in scores])
+    u = np.array([float(s["unstable"]) for s in scores])
+    c = np.array([s["chatter"] for s in scores])
+    worst = np.sort(r)[::-1][: max(1, math.ceil(round(CVAR_ALPHA * r.size, 9)))]
+    return float(0.5 * r.mean() + 0.5 * worst.mean() + W_UNSTABLE * u.mean()
+                 + W_CHATTER * max(0.0, c.mean() / C_BOUND - 1.0))
+
+
+def make_scenario_env(scen: dict[str, Any], mode: str):
+    """The env of a suite scenario: ``Puma560-v0``'s plant (friction (68)) with its faults and
+    disturbances, ``scen["duration"]`` s, actuator limits ``mode``."""
     import gymnasium as gym
 
-    import controllers
-    import envs  # noqa: F401
-    from benchmarks.evaluate import evaluate
-    from benchmarks.metrics import episode_metrics
+    import envs  # noqa: F401  (registers the ids)
 
-    env = gym.make("Puma560-v0", duration=duration, faults=scenario["faults"],
-                   disturbances=scenario["disturbances"])
+    return gym.make("Puma560-v0", duration=scen["duration"], faults=scen["faults"],
+                    disturbances=scen["disturbances"], action_limits=mode)
+
+
+def score_scenarios(name: str, params: dict[str, Any] | str, scenarios: list[dict[str, Any]], mode: str,
+                    seed: int = 0) -> list[dict[str, Any]]:
+    """Run ``name`` with ``params`` on ``scenarios`` in one batched loop and score each
+    (:func:`scenario_score`).  ValueError if the law rejects the parameters."""
+    import controllers
+
+    from .evaluate import evaluate_batch
+    from .metrics import episode_metrics
+    from .sweep import _fault_onsets, scenario_forcing_hz
+
+    envs_ = [make_scenario_env(s, mode) for s in scenarios]
     try:
-        try:
-            policy = controllers.make_controller(name, env, params=params)
-        except ValueError:  # a candidate the law's own conditions reject, e.g. (40): scored as a failure
-            return DIVERGED_PENALTY
-        result = evaluate(policy, env, seed=seed, record=False)
+        policy = controllers.make_controller(name, envs_[0], params=params)
+        results = evaluate_batch(policy, envs_, seeds=[seed] * len(envs_), policy_name=name)
     finally:
-        env.close()
-    metrics = episode_metrics(result)
-    if metrics["diverged"] or not math.isfinite(metrics["rmse_mean"]):
-        return DIVERGED_PENALTY
-    return min(float(metrics["rmse_mean"]), DIVERGED_PENALTY)
+        for e in envs_:
+            e.close()
+    out = []
+    for scen, res in zip(scenarios, results):
+        m = episode_metrics(res, fault_onsets=_fault_onsets(scen), forcing_hz=scenario_forcing_hz(scen))
+        out.append({**scenario_score(m, res.control_dt), "scenario": scen["name"],
+                    "rmse_joints": [None if not math.isfinite(x) else float(x) for x in m["rmse"]]})
+    return out
 
 
-def tune(names: list[str], *, trials: int = 18, n_scenarios: int = 4, duration: float = 10.0, seed: int = 0,
-         workers: int = 2, progress: bool = True) -> dict[str, Any]:
-    """Run the search; returns ``{name: best params, "_meta": {...}}``."""
+def trial_seed(seed: int, name: str, mode: str, number: int) -> int:
+    """The sampler seed of trial ``number`` of study ``name-mode``."""
+    return int(np.random.SeedSequence([seed, zlib.crc32(f"{name}-{mode}".encode()), number]).generate_state(1)[0])
+
+
+def _sampler(kind: str, seed: int):
+    import optuna
+
+    if kind == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, n_startup_trials=10)
+    if kind == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=seed, n_startup_trials=10, warn_independent_sampling=False)
+    if kind == "random":
+        return optuna.samplers.RandomSampler(seed=seed)
+    raise ValueError(f"--sampler must be one of tpe, cmaes, random, found {kind!r}")
+
+
+def _storage(url: str):
+    import optuna
+
+    if url.startswith("sqlite:"):  # two worker processes share the file: wait for its lock
+        return optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 120}})
+    return optuna.storages.RDBStorage(url)
+
+
+def run_study(name: str, mode: str, *, storage: str, trials: int, suite: list[dict[str, Any]], seed: int = 0,
+              sampler: str = "tpe", rungs: tuple[int, ...] = RUNGS, progress: bool = False) -> dict[str, Any]:
+    """Run (or continue) study ``name-mode`` to ``trials`` finished trials; returns its summary."""
+    import optuna
+    from optuna.trial import TrialState
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    space = SEARCH_SPACE[name]
+    if sum(rungs) != len(suite):
+        raise ValueError(f"rungs {rungs} must sum to the suite's {len(suite)} scenarios")
+    study_name = f"{name}-{mode}"
+    store = _storage(storage)
+    pruner = optuna.pruners.PercentilePruner(PRUNE_PERCENTILE, n_startup_trials=PRUNE_STARTUP, n_warmup_steps=0)
+    study = optuna.create_study(study_name=study_name, storage=store, direction="minimize", load_if_exists=True,
+                                pruner=pruner)
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.WAITING)):
+        if t.state == TrialState.RUNNING:  # left by an interrupted run: it never finished
+            store.set_trial_state_values(t._trial_id, TrialState.FAIL)
+    study.set_user_attr("suite", [s["name"] for s in suite])
+    study.set_user_attr("search_space", {k: list(v) for k, v in space.items()})
+    t0 = time.perf_counter()
+    wall_before = float(study.user_attrs.get("wall_s", 0.0))
+    bounds = np.cumsum((0,) + tuple(rungs))
+
+    def finished():
+        return [t for t in study.get_trials(deepcopy=False) if t.state in (TrialState.COMPLETE, TrialState.PRUNED)]
+
+    def obj(trial: optuna.Trial) -> float:
+        params = {k: trial.suggest_float(k, lo, hi, log=True) for k, (lo, hi) in space.items()}
+        scores: list[dict[str, Any]] = []
+        best_fail = _best_failures(study)
+        for r in range(len(rungs)):
+            try:
+                scores += score_scenarios(name, params, suite[bounds[r]: bounds[r + 1]], mode, seed=seed)
+            except ValueError as exc:  # the law's own conditions reject the candidate
+                trial.set_user_attr("rejected", str(exc))
+                return FAILED_OBJECTIVE
+            value = objective(scores)
+            fails = sum(s["diverged"] or s["limit_cycle"] for s in scores)
+            trial.set_user_attr("scores", scores)
+            trial.set_user_attr("failures", trial.user_attrs.get("failures", []) + [fails])
+            if r + 1 < len(rungs):
+                trial.report(value, r)
+                if best_fail is not None and fails > best_fail[r]:
+                    trial.set_user_attr("pruned_by", "hard rule: more diverged/limit-cycle runs than the best trial")
+                    raise optuna.TrialPruned()
+                if trial.should_prune():
+                    trial.set_user_attr("pruned_by", "percentile pruner")
+                    raise optuna.TrialPruned()
+        return value
+
+    done = finished()
+    if not any(t.number == 0 for t in done) and not study.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
+        study.enqueue_trial(paper_values(name), user_attrs={"paper": True})
+    while len(done) < trials:
+        number = len(study.get_trials(deepcopy=False))
+        study.sampler = _sampler(sampler, trial_seed(seed, name, mode, number))
+        study.optimize(obj, n_trials=1, catch=())
+        done = finished()
+        if progress:
+            best = study.best_trial if any(t.state == TrialState.COMPLETE for t in done) else None
+            print(f"{study_name}: {len(done)}/{trials} trials, best {best.value if best else float('nan'):.5f}",
+                  flush=True)
+    study.set_user_attr("wall_s", wall_before + time.perf_counter() - t0)
+    return study_summary(study)
+
+
+def _best_failures(study) -> list[int] | None:
+    """The per-rung failure counts of the best complete trial, or None before the first."""
+    from optuna.trial import TrialState
+
+    complete = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)) if "failures" in t.user_attrs]
+    if not complete:
+        return None
+    return list(min(complete, key=lambda t: t.value).user_attrs["failures"])
+
+
+def study_summary(study) -> dict[str, Any]:
+    from optuna.trial import TrialState
+
+    trials = study.get_trials(deepcopy=False)
+    rows = [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params,
+             "scores": t.user_attrs.get("scores"), "pruned_by": t.user_attrs.get("pruned_by"),
+             "rejected": t.user_attrs.get("rejected")} for t in trials]
+    complete = [t for t in trials if t.state == TrialState.COMPLETE]
+    best = min(complete, key=lambda t: t.value) if complete else None
+    paper = next((t for t in trials if t.number == 0), None)
+    return {"study": study.study_name, "best_params": dict(best.params) if best else None,
+            "best_value": best.value if best else None, "best_number": best.number if best else None,
+            "paper_value": paper.value if paper is not None else None,
+            "finished": sum(t.state in (TrialState.COMPLETE, TrialState.PRUNED) for t in trials),
+            "complete": len(complete), "pruned": sum(t.state == TrialState.PRUNED for t in trials),
+            "wall_s": float(study.user_attrs.get("wall_s", 0.0)), "trials": rows}
+
+
+def _study_job(job: dict[str, Any]) -> dict[str, Any]:
+    return run_study(**job)
+
+
+def tune(names: list[str], *, out: str | os.PathLike = "results/tune", storage: str | None = None,
+         trials: int = DEFAULT_TRIALS, duration: float = DEFAULT_DURATION, seed: int = 0, sampler: str = "tpe",
+         workers: int = 2, modes: tuple[str, ...] = ACTUATOR_MODES, progress: bool = True,
+         rungs: tuple[int, ...] = RUNGS, suite: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Run every study and return the parameter file's content (``{name: params, "tuned_puma":
+    {name: params}, "_meta": {...}}``); writes ``trials.json`` and ``pareto.png`` into ``out``."""
+    import optuna
+
+    from .io import atomic_write_json, versions
+
+    _check(names, trials, duration, sampler, workers, modes)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    storage = storage or f"sqlite:///{(out / 'tune.db').resolve()}"
+    suite = training_suite(seed, duration) if suite is None else suite
+    jobs = [{"name": n, "mode": m, "storage": storage, "trials": trials, "suite": suite, "seed": seed,
+             "sampler": sampler, "rungs": tuple(rungs), "progress": progress} for m in modes for n in names]
+    # create the schema once, before the workers race for it
+    optuna.storages.RDBStorage(storage) if not storage.startswith("sqlite:") else _storage(storage)
+    t0 = time.perf_counter()
+    if workers > 1 and len(jobs) > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        # the generous studies first (the paper's setting), within a mode the slow laws first
+        # (longest job first, so that the two processes finish together)
+        order = sorted(range(len(jobs)), key=lambda i: (jobs[i]["mode"] != "generous",
+                                                        jobs[i]["name"] not in ("pid", "nftsmc", "ismc")))
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = {i: pool.submit(_study_job, jobs[i]) for i in order}
+            summaries = [futures[i].result() for i in range(len(jobs))]
+    else:
+        summaries = [_study_job(j) for j in jobs]
+    wall = time.perf_counter() - t0
+    atomic_write_json(out / "trials.json", {"suite": suite, "studies": summaries})
+    result: dict[str, Any] = {}
+    meta: dict[str, Any] = {}
+    ver = versions()
+    ver["optuna"] = optuna.__version__
+    common = {"sampler": sampler, "trials": trials, "seed": seed, "storage": "sqlite: <out>/tune.db" if storage.startswith("sqlite:") else storage,
+              "suite": suite, "suite_seed": seed + 1, "episode_duration_s": duration, "rungs": list(rungs),
+              "objective": "J = 0.5 mean(r) + 0.5 CVaR_0.25(r) + 0.2 rad * share(not stable) + 0.01 rad * "
+                           "max(0, mean(c)/0.01 - 1); r = worst-joint RMSE (capped at 1 rad, 1 rad if diverged), "
+                           "c = max_j mean|dtau_j| per step / rated torque_j (benchmarks/tune.py)",
+              "pruning": f"PercentilePruner({PRUNE_PERCENTILE}, n_startup_trials={PRUNE_STARTUP}) after each rung; "
+                         "hard rule: more diverged/limit-cycle runs than the best complete trial",
+              "stability_window": "metrics.stability defaults: from 2 s after the last onset to the end "
+                                  f"(onsets in {list(ONSET_S)} s, so >= 2 s)",
+              "env": "Puma560-v0 plant (friction (68)) with each scenario's faults and disturbances",
+              "versions": ver, "wall_s_all_studies": wall, "workers": workers}
+    for s, m in zip(summaries, [j["mode"] for j in jobs]):
+        name = s["study"].rsplit("-", 1)[0]
+        set_name = SET_NAMES[m]
+        if s["best_params"] is None:
+            continue
+        target = result if set_name == "tuned" else result.setdefault("tuned_puma", {})
+        target[name] = s["best_params"]
+        meta.setdefault(set_name, {})[name] = {
+            "study": s["study"], "actuator_limits": m, "sampler": sampler, "trials": s["finished"],
+            "complete": s["complete"], "pruned": s["pruned"], "seed": seed, "best_trial": s["best_number"],
+            "best_objective_rad": s["best_value"], "paper_objective_rad": s["paper_value"],
+            "search_space": {k: list(v) for k, v in SEARCH_SPACE[name].items()}, "wall_s": s["wall_s"],
+            "suite": [x["name"] for x in suite]}
+    result["_meta"] = {**common, "sets": meta}
+    try:
+        pareto_figure(summaries, out / "pareto.png")
+    except Exception as exc:  # pragma: no cover - a figure must not lose a finished tune
+        import logging
+
+        logging.getLogger(__name__).warning("pareto figure not drawn: %s", exc)
+    return result
+
+
+def pareto_figure(summaries: list[dict[str, Any]], path: str | os.PathLike) -> Path:
+    """Tracking (mean worst-joint RMSE, rad) against chattering (mean c) of every complete trial,
+    one panel per actuator mode, one colour per controller; each controller's Pareto front is a line."""
+    from matplotlib.figure import Figure
+
+    from .io import atomic_savefig
+
+    modes = sorted({s["study"].rsplit("-", 1)[1] for s in summaries})
+    fig = Figure(figsize=(6 * len(modes), 4.5), layout="constrained")
+    axes = fig.subplots(1, len(modes), squeeze=False)[0]
+    for ax, mode in zip(axes, modes):
+        for i, s in enumerate(x for x in summaries if x["study"].endswith(f"-{mode}")):
+            pts = np.array([(np.mean([c["rmse"] for c in t["scores"]]), np.mean([c["chatter"] for c in t["scores"]]))
+                            for t in s["trials"] if t["state"] == "COMPLETE" and t["scores"]])
+            if not len(pts):
+                continue
+            col = f"C{i}"
+            ax.scatter(pts[:, 1], pts[:, 0], s=8, color=col, alpha=0.4)
+            front = pts[np.argsort(pts[:, 1])]
+            keep = [p for k, p in enumerate(front) if p[0] <= np.min(front[: k + 1, 0])]
+            keep = np.array(keep)
+            ax.plot(keep[:, 1], keep[:, 0], color=col, lw=1.2, label=s["study"].rsplit("-", 1)[0])
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("chattering: max_j mean |Δτ_j| per step / rated torque")
+        ax.set_ylabel("tracking: mean worst-joint RMSE over the suite (rad)")
+        ax.set_title(f"complete trials, actuator limits = {mode}")
+        ax.grid(True, lw=0.3, which="both")
+        ax.legend(fontsize=7)
+    return atomic_savefig(fig, path)
+
+
+def _check(names, trials, duration, sampler, workers, modes) -> None:
     import controllers
-    from benchmarks.io import versions
 
     for name in names:
         controllers.controller_class(name)  # ValueError listing the names
         if name not in SEARCH_SPACE:
             raise ValueError(f"no search space for controller {name!r}; tunable: {sorted(SEARCH_SPACE)}")
-    if trials < 1 or n_scenarios < 1:
-        raise ValueError("trials and scenarios must be at least 1")
-    if not (duration > 0 and math.isfinite(duration)):
-        raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
-    scenarios = training_scenarios(n_scenarios, seed + 1, duration)
-    n_global = max(1, math.ceil(trials * GLOBAL_FRACTION))
-    t0 = time.perf_counter()
-    # phase 1: the paper set and global random candidates
-    cands = {name: candidates(name, n_global, seed) for name in names}
-    scores = _scores(cands, scenarios, duration, seed, workers, progress, "tune 1/2")
-    # phase 2: local perturbations of each controller's phase-1 best (same count for all)
-    if trials > n_global:
-        local = {name: local_candidates(name, cands[name][int(np.argmin(objective_of(scores[name])))],
-                                        trials - n_global, seed) for name in names}
-        local_scores = _scores(local, scenarios, duration, seed, workers, progress, "tune 2/2")
-        for name in names:
-            cands[name] = cands[name] + local[name]
-            scores[name] = np.concatenate([scores[name], local_scores[name]])
-    wall = time.perf_counter() - t0
-    out: dict[str, Any] = {}
-    log = {}
-    for name in names:
-        objective = objective_of(scores[name])
-        best = int(np.argmin(objective))
-        out[name] = cands[name][best]
-        log[name] = {
-            "best_candidate": best,
-            "best_objective_rad": float(objective[best]),
-            "paper_objective_rad": float(objective[0]),
-            "candidates": [{"params": cands[name][c], "objective_rad": float(objective[c]),
-                            "phase": 1 if c < n_global else 2,
-                            "per_scenario_rad": scores[name][c].tolist()} for c in range(len(cands[name]))],
-        }
-    out["_meta"] = {
-        "procedure": "seeded random search, log-uniform over [x/10, 10x] around the paper values of SEARCH_SPACE "
-                     "(2/3 of the trials, candidate 0 = paper), then log-normal perturbations of the best (1/3); "
-                     "objective = geometric mean over training scenarios of the mean joint RMSE, "
-                     f"diverged = {DIVERGED_PENALTY} rad (benchmarks/tune.py)",
-        "search_space": {name: list(SEARCH_SPACE[name]) for name in names},
-        "range_factor": RANGE_FACTOR,
-        "trials_per_controller": trials,
-        "training_scenarios": scenarios,
-        "scenario_seed": seed + 1,
-        "search_seed": seed,
-        "episode_duration_s": duration,
-        "env": "Puma560-v0 plant (friction (68)) with the sampled faults and disturbances",
-        "wall_s": wall,
-        "versions": versions(),
-        "log": log,
-    }
-    return out
-
-
-def objective_of(per_scenario: np.ndarray) -> np.ndarray:
-    """The search objective of each candidate (row): the geometric mean over the training
-    scenarios of the mean joint RMSE.  A geometric mean weighs a 2x improvement the same in
-    every scenario, so one scenario no controller can handle (a stuck gravity-loaded joint)
-    does not drown the others."""
-    return np.exp(np.mean(np.log(np.maximum(per_scenario, 1e-12)), axis=1))
-
-
-def _scores(cands: dict[str, list[dict[str, float]]], scenarios, duration, seed, workers, progress, desc):
-    """Objective of every (controller, candidate, scenario): ``{name: (n_candidates, n_scenarios)}``."""
-    tasks, index = [], []
-    for name, cand_list in cands.items():
-        for c, params in enumerate(cand_list):
-            for s_, scen in enumerate(scenarios):
-                tasks.append((name, params, scen, duration, seed))
-                index.append((name, c, s_))
-    if workers > 1:
-        import multiprocessing as mp
-
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            values = list(_progress(pool.map(_score, tasks, chunksize=1), len(tasks), progress, desc))
-    else:
-        values = list(_progress(map(_score, tasks), len(tasks), progress, desc))
-    table = {name: np.zeros((len(c), len(scenarios))) for name, c in cands.items()}
-    for (name, c, s_), value in zip(index, values):
-        table[name][c, s_] = value
-    return table
-
-
-def _progress(iterable, total: int, enabled: bool, desc: str = "tune"):
-    if not enabled:
-        yield from iterable
-        return
-    from tqdm import tqdm
-
-    yield from tqdm(iterable, total=total, desc=desc, unit="episode")
+    if not names:
+        raise ValueError("--controllers must name at least one controller")
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise ValueError(f"--trials must be an integer >= 1, found {trials!r}")
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and ONSET_S[1] + 2.0 + 2.0 <= duration <= 20.0):
+        raise ValueError(f"--duration must be in [{ONSET_S[1] + 4.0:g}, 20] s (the stability window needs 2 s after "
+                         f"the last onset + 2 s), found {duration!r}")
+    if sampler not in ("tpe", "cmaes", "random"):
+        raise ValueError(f"--sampler must be one of tpe, cmaes, random, found {sampler!r}")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"--workers must be an integer >= 1, found {workers!r}")
+    bad = [m for m in modes if m not in ACTUATOR_MODES]
+    if bad or not modes:
+        raise ValueError(f"--actuator-limits must be a non-empty list of {list(ACTUATOR_MODES)}, found {list(modes)!r}")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controllers", default=",".join(SEARCH_SPACE),
                         help=f"comma-separated names (default: all: {','.join(SEARCH_SPACE)})")
-    parser.add_argument("--trials", type=int, default=18, help="candidates per controller, the same for all (default 18)")
-    parser.add_argument("--scenarios", type=int, default=4, help="training scenarios per candidate (default 4)")
-    parser.add_argument("--duration", type=float, default=10.0, help="training episode length, s (default 10)")
+    parser.add_argument("--trials", type=int, default=DEFAULT_TRIALS,
+                        help=f"finished trials per study, the same for all (default {DEFAULT_TRIALS})")
+    parser.add_argument("--duration", type=float, default=DEFAULT_DURATION,
+                        help=f"training episode length, s (default {DEFAULT_DURATION:g}; at most 20)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--workers", type=int, default=2, help="processes (default 2)")
-    parser.add_argument("--out", default=None, help="parameter file (default controllers/tuned_params.json)")
+    parser.add_argument("--sampler", default="tpe", help="tpe (default), cmaes or random")
+    parser.add_argument("--actuator-limits", default=",".join(ACTUATOR_MODES),
+                        help="comma-separated modes: generous (-> tuned), puma (-> tuned_puma) (default: both)")
+    parser.add_argument("--workers", type=int, default=2, help="processes; each runs whole studies (default 2)")
+    parser.add_argument("--out", default="results/tune", help="output folder (default results/tune): tune.db, "
+                        "trials.json, pareto.png, tuned_params.json")
+    parser.add_argument("--storage", default=None, help="Optuna storage URL (default: sqlite:///<out>/tune.db)")
+    parser.add_argument("--params-file", default=None,
+                        help="also write the parameter file here (e.g. controllers/tuned_params.json)")
+    from .cli import add_progress_argument
+
+    add_progress_argument(parser, default=True)
 
 
 def main(args: argparse.Namespace) -> int:
-    import controllers
-    from benchmarks.io import atomic_write_json, check_out_file, output_lock
+    from .io import atomic_write_json, check_out_dir, check_out_file, output_lock
 
-    out = check_out_file(args.out or controllers.TUNED_PARAMS_PATH)  # first: before any episode runs
+    out = check_out_dir(args.out)  # first: before any episode runs
+    params_file = check_out_file(args.params_file, "--params-file") if args.params_file else None
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
-    # One tuning at a time writes the file: a second `puma560 tune` to it is refused (exit 2).
-    with output_lock(out, folder=False):
-        result = tune(names, trials=args.trials, n_scenarios=args.scenarios, duration=args.duration, seed=args.seed,
-                      workers=args.workers)
-        atomic_write_json(out, result)
-    for name in names:
-        log = result["_meta"]["log"][name]
-        print(f"{name:<10} paper {log['paper_objective_rad']:.5f} rad -> tuned {log['best_objective_rad']:.5f} rad "
-              f"(candidate {log['best_candidate']}): {result[name]}")
+    modes = tuple(m.strip() for m in args.actuator_limits.split(",") if m.strip())
+    _check(names, args.trials, args.duration, args.sampler, args.workers, modes)
+    with output_lock(out):
+        result = tune(names, out=out, storage=args.storage, trials=args.trials, duration=args.duration, seed=args.seed,
+                      sampler=args.sampler, workers=args.workers, modes=modes, progress=args.progress)
+        atomic_write_json(out / "tuned_params.json", result)
+        if params_file is not None:
+            atomic_write_json(params_file, result)
     import logging
 
-    logging.getLogger(__name__).info("wrote %s in %.0f s", out, result["_meta"]["wall_s"])
+    log = logging.getLogger(__name__)
+    for set_name, table in result["_meta"]["sets"].items():
+        for name, m in table.items():
+            log.info("%s %-10s paper %.5f -> best %.5f (trial %s of %d, %d pruned)", set_name, name,
+                     m["paper_objective_rad"] if m["paper_objective_rad"] is not None else float("nan"),
+                     m["best_objective_rad"], m["best_trial"], m["trials"], m["pruned"])
+    log.info("wrote %s in %.0f s", out / "tuned_params.json", result["_meta"]["wall_s_all_studies"])
     return 0

@@ -54,6 +54,7 @@ __all__ = [
     "NFTSMC",
     "PID",
     "TUNED_PARAMS_PATH",
+    "TUNED_SETS",
     "available",
     "controller_class",
     "make_controller",
@@ -122,10 +123,16 @@ def _env_attr(env: Any, attr: str) -> Any:
     raise ValueError(f"Cannot read {attr!r} from {type(env).__name__}; pass {attr}= explicitly")
 
 
-def _load_tuned(name: str) -> dict[str, Any]:
+#: The tuned parameter sets of ``tuned_params.json``: ``"tuned"`` (the ``generous`` actuator mode,
+#: the file's top-level controller entries) and ``"tuned_puma"`` (the PUMA limits, its
+#: ``"tuned_puma"`` entry); both written by ``puma560 tune``.
+TUNED_SETS = ("tuned", "tuned_puma")
+
+
+def _load_tuned(name: str, which: str = "tuned") -> dict[str, Any]:
     if not TUNED_PARAMS_PATH.exists():
         raise FileNotFoundError(
-            f"params='tuned' needs {TUNED_PARAMS_PATH}, which does not exist yet (it is written by the tuning step); "
+            f"params={which!r} needs {TUNED_PARAMS_PATH}, which does not exist yet (it is written by the tuning step); "
             "use params='paper' or pass a dict"
         )
     try:
@@ -134,8 +141,13 @@ def _load_tuned(name: str) -> dict[str, Any]:
         raise ValueError(f"tuned parameters {TUNED_PARAMS_PATH}: not valid JSON ({exc}); rerun puma560 tune") from None
     if not isinstance(table, dict):
         raise ValueError(f"tuned parameters {TUNED_PARAMS_PATH}: not a JSON object of controller name -> parameters")
+    if which == "tuned_puma":
+        table = table.get("tuned_puma")
+        if not isinstance(table, dict):
+            raise ValueError(f"{TUNED_PARAMS_PATH} has no 'tuned_puma' set; rerun puma560 tune with --actuator-limits puma")
     if name not in table:
-        raise ValueError(f"{TUNED_PARAMS_PATH} has no entry for {name!r}; it has {sorted(table)}")
+        raise ValueError(f"{TUNED_PARAMS_PATH} has no {which!r} entry for {name!r}; it has "
+                         f"{sorted(k for k in table if k not in ('_meta', 'tuned_puma'))}")
     return dict(table[name])
 
 
@@ -158,9 +170,10 @@ def make_controller(
         Source of ``active_joints`` and ``control_dt`` (``env.unwrapped`` or
         ``env.get_attr``), of the observation size, checked against ``5 n``, and of the
         actuator limits ``action_limits`` (``env.action_space.high``, unless overridden).
-    params : {"paper", "tuned"}, dict or None
+    params : {"paper", "tuned", "tuned_puma"}, dict or None
         ``"paper"``/None: Table I defaults; ``"tuned"``: the entry of
-        ``controllers/tuned_params.json``; a dict: overrides of the defaults.
+        ``controllers/tuned_params.json`` (tuned under the ``generous`` limits); ``"tuned_puma"``:
+        its ``tuned_puma`` entry (tuned under the PUMA limits); a dict: overrides of the defaults.
     active_joints, control_dt : optional
         Override (or, without ``env``, give) the env's values.
     **overrides
@@ -175,12 +188,12 @@ def make_controller(
     cls = controller_class(name)
     if params is None or (isinstance(params, str) and params == "paper"):
         values: dict[str, Any] = {}
-    elif isinstance(params, str) and params == "tuned":
-        values = _load_tuned(name)
+    elif isinstance(params, str) and params in TUNED_SETS:
+        values = _load_tuned(name, params)
     elif isinstance(params, dict):
         values = dict(params)
     else:
-        raise ValueError(f"params must be 'paper', 'tuned', a dict or None, found {params!r}")
+        raise ValueError(f"params must be 'paper', 'tuned', 'tuned_puma', a dict or None, found {params!r}")
     values.update(overrides)
     if env is not None:
         if active_joints is None:

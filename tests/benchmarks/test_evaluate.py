@@ -107,3 +107,25 @@ def test_bad_input():
     with pytest.raises(ValueError, match="duration"):
         evaluate(ZeroPolicy(), gym.make("Puma560-v0"), duration=-1.0)
     assert available_policies()[: len(controllers.available())] == controllers.available()
+
+
+def test_evaluate_batch_is_the_loop_of_evaluate_on_each_env():
+    # one batched predict per step: the compiled family bit for bit; the numpy laws to rounding
+    # (BLAS sums a (B, n) batch in another order than a (1, n) one)
+    import gymnasium as gym
+
+    import controllers
+    from benchmarks.evaluate import evaluate, evaluate_batch
+
+    specs = [([{"type": "gain", "joint": 2, "value": 0.2, "onset": 0.05}], 0.15), ([], 0.1)]
+    for name, exact in (("afismc_do", True), ("ctc", False)):
+        envs_ = [gym.make("Puma560-v0", duration=d, faults=f) for f, d in specs]
+        batch = evaluate_batch(controllers.make_controller(name, envs_[0]), envs_, seeds=[0, 1])
+        for env, seed, res in zip(envs_, (0, 1), batch):
+            one = evaluate(controllers.make_controller(name, env), env, seed=seed, record=False)
+            assert res.steps == one.steps and res.diverged == one.diverged
+            for key in ("q", "qd", "tau", "fault_profile", "t"):
+                if exact:
+                    np.testing.assert_array_equal(getattr(res, key), getattr(one, key))
+                else:
+                    np.testing.assert_allclose(getattr(res, key), getattr(one, key), rtol=0, atol=1e-9)

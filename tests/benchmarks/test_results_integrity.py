@@ -370,12 +370,11 @@ def test_a_held_folder_is_refused_by_every_command(tmp_path, capsys):
         rc = cli_main(["paper", "--out", str(out), "--policies", "ctc", "--duration", "0.01", "--no-progress"])
         assert rc == 2 and "in use by another puma560 process" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == [io.LOCK_NAME]  # nothing was written
-    target = tmp_path / "tuned.json"
-    with io.output_lock(target, folder=False):
-        rc = cli_main(["tune", "--controllers", "ctc", "--trials", "1", "--scenarios", "1", "--duration", "0.01",
-                       "--workers", "1", "--out", str(target)])
+    target = tmp_path / "tune"
+    with io.output_lock(target):
+        rc = cli_main(["tune", "--controllers", "ctc", "--trials", "1", "--workers", "1", "--out", str(target)])
         assert rc == 2 and "in use by another puma560 process" in capsys.readouterr().err
-    assert not target.exists()
+    assert sorted(p.name for p in target.iterdir()) == [io.LOCK_NAME]  # no study was started
 
 
 @pytest.mark.slow

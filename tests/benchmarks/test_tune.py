@@ -1,4 +1,6 @@
-"""The equal-budget gain search of ``puma560 tune`` (benchmarks/tune.py)."""
+"""``puma560 tune`` (benchmarks/tune.py) and ``puma560 validate`` (benchmarks/validate.py): the
+search space, the training and held-out suites, the Optuna studies (trial 0, determinism,
+resume, pruning), the bootstrap statistics, the CLI's bad input and the committed files."""
 
 import json
 import math
@@ -7,86 +9,221 @@ import numpy as np
 import pytest
 
 import controllers
-from benchmarks import tune
+from benchmarks import tune, validate
+from benchmarks.cli import main as cli_main
+
+
+# ---------------------------------------------------------------- search space
 
 
 @pytest.mark.parametrize("name", sorted(tune.SEARCH_SPACE))
-def test_candidates_start_from_paper_and_stay_in_range(name):
-    cands = tune.candidates(name, 12, seed=0)
-    assert len(cands) == 12
-    paper = tune._paper_values(name)
-    assert cands[0] == paper  # candidate 0 is Table I (or the documented default)
-    for cand in cands[1:]:
-        assert set(cand) == set(tune.SEARCH_SPACE[name])
-        for key, value in cand.items():
-            lo = max(paper[key] / tune.RANGE_FACTOR, tune.FLOORS.get(key, 0.0))
-            hi = paper[key] * tune.RANGE_FACTOR
-            assert lo * (1 - 1e-12) <= value <= hi * (1 + 1e-12), (key, value)
-    # the same seed gives the same search; another seed another one
-    assert tune.candidates(name, 12, seed=0) == cands
-    assert tune.candidates(name, 12, seed=1) != cands
+def test_search_ranges_contain_the_paper_values(name):
+    paper = tune.paper_values(name)  # Table I (paper_data.json) or the documented default
+    for key, (lo, hi) in tune.SEARCH_SPACE[name].items():
+        assert 0 < lo < paper[key] < hi, (key, lo, paper[key], hi)
 
 
-def test_pid_candidates_keep_the_closed_loop_hurwitz():
-    # s^3 + Kd s^2 + Kp s + Ki is Hurwitz iff Kd Kp > Ki (Routh), for PID in computed-torque form
-    for cand in tune.candidates("pid", 40, seed=3)[1:]:
-        assert cand["Ki"] < cand["Kp"] * cand["Kd"]
+def test_k_o_range_contains_the_design_rule_well_above_33():
+    # benchmarks/mechanism.py, Section 5: K_o = K_o,design / g_min (Table I K_o = 5): 33.3 at
+    # g = 0.15 (71), 50 at the suite's g_min = 0.1; (40) needs lambda_min(K_o) > 1/2.
+    from benchmarks.mechanism import design_rule_k_o
+
+    table_i = {"K_o": 5.0}
+    for name in ("fismc_do", "afismc_do"):
+        lo, hi = tune.SEARCH_SPACE[name]["K_o"]
+        assert lo > 0.5
+        assert float(np.max(design_rule_k_o(0.15, table_i))) == pytest.approx(33.33, abs=0.01)
+        assert hi >= 4 * float(np.max(design_rule_k_o(0.1, table_i)))  # 50 x 4 = 200 <= 250
 
 
-def test_training_scenarios_are_seeded_and_not_the_evaluation_scenario():
-    a = tune.training_scenarios(4, seed=1, duration=15.0)
-    assert a == tune.training_scenarios(4, seed=1, duration=15.0)
-    assert a != tune.training_scenarios(4, seed=2, duration=15.0)
+# ---------------------------------------------------------------- suites
+
+
+def _faults(suite, stratum):
+    return [f for s in suite if s["stratum"] == stratum for f in s["faults"]]
+
+
+def test_training_suite_has_the_required_strata_and_not_the_paper_scenarios():
     import envs
 
+    suite = tune.training_suite(0)
+    assert suite == tune.training_suite(0)  # seeded
+    assert suite != tune.training_suite(1)
+    assert len(suite) >= 16 and all(s["duration"] <= 20.0 for s in suite)
+    for j in (1, 2, 3):  # LoE to <= 20 % remaining on each joint, abrupt and incipient
+        for kind, abrupt in (("abrupt", True), ("incipient", False)):
+            fs = _faults(suite, f"loe_j{j}_{kind}")
+            assert fs and all(f["type"] == "gain" and f["joint"] == j and f["value"] <= 0.2 for f in fs)
+            assert all((f["rate"] is None) == abrupt for f in fs)
+    biases = [f["value"] for s in ("bias_pos", "bias_neg") for f in _faults(suite, s)]
+    assert max(biases) >= 30 and min(biases) <= -30 and max(abs(b) for b in biases) <= 50
+    assert {f["type"] for f in _faults(suite, "stuck")} == {"stuck"}
+    assert all(f["end"] is not None for f in _faults(suite, "stuck"))  # a stuck window, then recovery
+    assert {f["type"] for f in _faults(suite, "intermittent")} == {"intermittent"}
+    assert all(len(s["faults"]) == 2 for s in suite if s["stratum"].startswith("combo"))
+    assert all(any(d["type"] == "paper_load" for d in s["disturbances"]) for s in suite)  # the load (69)
+    assert any(d["type"] == "payload" for s in suite for d in s["disturbances"])
     paper = envs.paper_faults()
-    assert all(s["faults"] != paper for s in a)
+    for s in suite:
+        assert not tune._is_paper_scenario(s)
+        assert s["faults"] != paper
+        onsets = [f["onset"] for f in s["faults"]]
+        assert all(tune.ONSET_S[0] <= o <= tune.ONSET_S[1] for o in onsets)
+    assert tune._is_paper_scenario({"faults": [], "disturbances": [{"type": "paper_load", "scale": 1.0}]})
 
 
-def test_unknown_controller_is_rejected():
-    with pytest.raises(ValueError, match="Available"):
-        tune.tune(["nope"], trials=1, n_scenarios=1, duration=0.1, workers=1, progress=False)
+def test_held_out_suite_is_another_draw_with_harder_tails():
+    held = validate.held_out_suite()
+    train = tune.training_suite(0)
+    assert len(held) >= 200 and {s["stratum"] for s in held} == {s["stratum"] for s in train}
+    keys = {json.dumps([s["faults"], s["disturbances"]], sort_keys=True) for s in train}
+    assert not any(json.dumps([s["faults"], s["disturbances"]], sort_keys=True) in keys for s in held)
+    gains = [f["value"] for s in held if s["stratum"].startswith("loe_") for f in s["faults"]]
+    assert min(gains) < 0.1 and max(gains) <= 0.2  # down to 8 % remaining (training: 10 %)
+    biases = [abs(f["value"]) for s in held if s["stratum"].startswith("bias") for f in s["faults"]]
+    assert max(biases) > 50 and max(biases) <= 60
 
 
-def test_small_tune_writes_a_file_make_controller_loads(tmp_path, monkeypatch):
-    result = tune.tune(["ctc"], trials=3, n_scenarios=1, duration=0.5, seed=0, workers=1, progress=False)
-    log = result["_meta"]["log"]["ctc"]
-    objectives = [c["objective_rad"] for c in log["candidates"]]
-    for c in log["candidates"]:  # the objective is the geometric mean over the scenarios
-        assert c["objective_rad"] == pytest.approx(math.exp(np.mean(np.log(c["per_scenario_rad"]))), rel=1e-12)
-    assert log["best_objective_rad"] == min(objectives)
-    assert result["ctc"] == log["candidates"][int(np.argmin(objectives))]["params"]
-    assert all(math.isfinite(x) for x in objectives)
-    path = tmp_path / "tuned_params.json"
-    from benchmarks.io import atomic_write_json
+# ---------------------------------------------------------------- studies
 
-    atomic_write_json(path, result)
+
+def _tiny_suite():
+    scen = {"name": "tiny#0", "stratum": "tiny", "duration": 0.2,
+            "faults": [{"type": "gain", "joint": 2, "value": 0.5, "onset": 0.1, "rate": None, "end": None}],
+            "disturbances": [{"type": "paper_load", "scale": 1.0}]}
+    return [scen]
+
+
+def test_trial_0_is_the_paper_set_and_a_study_is_deterministic_and_resumes(tmp_path):
+    suite = _tiny_suite()
+    a = tune.run_study("ctc", "generous", storage=f"sqlite:///{tmp_path / 'a.db'}", trials=2, suite=suite,
+                       rungs=(1,), seed=3)
+    b = tune.run_study("ctc", "generous", storage=f"sqlite:///{tmp_path / 'b.db'}", trials=2, suite=suite,
+                       rungs=(1,), seed=3)
+    assert a["trials"][0]["params"] == tune.paper_values("ctc")  # enqueued Table I
+    assert [t["params"] for t in a["trials"]] == [t["params"] for t in b["trials"]]
+    assert [t["value"] for t in a["trials"]] == [t["value"] for t in b["trials"]]
+    # resume: the same file continues to 3 trials, and its third trial is what an uninterrupted run draws
+    c = tune.run_study("ctc", "generous", storage=f"sqlite:///{tmp_path / 'a.db'}", trials=3, suite=suite,
+                       rungs=(1,), seed=3)
+    d = tune.run_study("ctc", "generous", storage=f"sqlite:///{tmp_path / 'd.db'}", trials=3, suite=suite,
+                       rungs=(1,), seed=3)
+    assert c["finished"] == 3 and [t["params"] for t in c["trials"][:2]] == [t["params"] for t in a["trials"]]
+    assert [t["params"] for t in c["trials"]] == [t["params"] for t in d["trials"]]
+    other = tune.run_study("ctc", "generous", storage=f"sqlite:///{tmp_path / 'e.db'}", trials=2, suite=suite,
+                           rungs=(1,), seed=4)
+    assert other["trials"][1]["params"] != a["trials"][1]["params"]
+
+
+def test_a_diverging_candidate_is_pruned_by_the_hard_rule(tmp_path, monkeypatch):
+    import optuna
+
+    # scoring stub: a candidate with Kp < 100 diverges on every scenario (the real loop is
+    # exercised by the other study tests; here only the pruning logic is under test)
+    def fake(name, params, scenarios, mode, seed=0):
+        bad = params["Kp"] < 100
+        return [{"rmse": 1.0 if bad else 0.01, "unstable": bad, "limit_cycle": False, "diverged": bad,
+                 "chatter": 0.001, "stable": not bad, "scenario": s["name"], "rmse_joints": [0.01] * 3}
+                for s in scenarios]
+
+    monkeypatch.setattr(tune, "score_scenarios", fake)
+    suite = [dict(_tiny_suite()[0], name=f"tiny#{i}") for i in range(3)]
+    url = f"sqlite:///{tmp_path / 'p.db'}"
+    study = optuna.create_study(study_name="ctc-generous", storage=url, direction="minimize")
+    study.enqueue_trial(tune.paper_values("ctc"))
+    study.enqueue_trial({"Kp": 30.0, "Kd": 10.0})
+    s = tune.run_study("ctc", "generous", storage=url, trials=2, suite=suite, rungs=(1, 1, 1))
+    t0, t1 = s["trials"]
+    assert t0["state"] == "COMPLETE" and t1["state"] == "PRUNED"
+    assert t1["pruned_by"].startswith("hard rule") and len(t1["scores"]) == 1  # stopped after one scenario
+
+
+def test_objective_is_the_documented_formula():
+    # module docstring of benchmarks/tune.py
+    scores = [{"rmse": r, "unstable": u, "chatter": c} for r, u, c in
+              [(0.01, False, 0.005), (0.02, False, 0.01), (0.03, True, 0.02), (0.5, True, 0.005)]]
+    r = np.array([0.01, 0.02, 0.03, 0.5])
+    expected = 0.5 * r.mean() + 0.5 * 0.5 + 0.2 * 0.5 + 0.01 * max(0.0, 0.01 / 0.01 - 1.0)
+    assert tune.objective(scores) == pytest.approx(expected, rel=1e-12)
+    scores[1]["chatter"] = 0.05  # mean c = 0.02: twice the bound
+    assert tune.objective(scores) == pytest.approx(expected + 0.01 * 1.0, rel=1e-12)
+
+
+# ---------------------------------------------------------------- statistics
+
+
+def test_bootstrap_ci_of_a_bernoulli_sample_matches_the_wilson_interval():
+    # Wilson score interval (Wilson 1927): (p + z^2/2n +- z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)
+    rng = np.random.default_rng(5)
+    x = (rng.uniform(size=400) < 0.3).astype(float)
+    n, p, z = x.size, x.mean(), 1.959964
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    est, lo, hi = validate.bootstrap_ci(x, resamples=4000, seed=1)
+    assert est == p
+    assert lo == pytest.approx(centre - half, abs=0.012) and hi == pytest.approx(centre + half, abs=0.012)
+    assert validate.bootstrap_ci(x, resamples=4000, seed=1) == (est, lo, hi)  # seeded
+
+
+def test_paired_rule_says_beats_only_where_the_interval_excludes_0():
+    rng = np.random.default_rng(0)
+    b = rng.uniform(0.01, 0.05, size=200)
+    better = b - 0.005 + rng.normal(0, 0.001, size=200)
+    assert validate.paired_verdict(better, b)["verdict"] == "A beats B"
+    assert validate.paired_verdict(b, better)["verdict"] == "B beats A"
+    noisy = b + rng.normal(0, 0.02, size=200)  # no systematic difference
+    v = validate.paired_verdict(noisy, b)
+    assert v["ci95"][0] < 0 < v["ci95"][1] and v["verdict"] == "no difference shown"
+    assert validate.cvar(np.arange(100.0)) == pytest.approx(np.mean([95, 96, 97, 98, 99]))
+
+
+# ---------------------------------------------------------------- CLI and files
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["tune", "--trials", "0"], "--trials"),
+    (["tune", "--sampler", "grid"], "--sampler"),
+    (["tune", "--duration", "30"], "--duration"),
+    (["tune", "--controllers", "nope"], "Available"),
+    (["tune", "--actuator-limits", "tiny"], "--actuator-limits"),
+    (["validate", "--per-stratum", "0"], "--per-stratum"),
+    (["validate", "--params-file", "/nonexistent/x.json"], "--params-file"),
+])
+def test_bad_cli_input_exits_2_before_any_work(argv, message, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert cli_main([*argv, "--out", str(out)]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_tuned_puma_set_is_loaded(tmp_path, monkeypatch):
+    path = tmp_path / "tuned.json"
+    path.write_text(json.dumps({"ctc": {"Kp": 123.0}, "tuned_puma": {"ctc": {"Kp": 45.0}}}))
     monkeypatch.setattr(controllers, "TUNED_PARAMS_PATH", path)
-    ctrl = controllers.make_controller("ctc", None, params="tuned", active_joints=3, control_dt=1e-3)
-    assert np.allclose(ctrl.params["Kp"], result["ctc"]["Kp"])
-    assert json.loads(path.read_text())["_meta"]["trials_per_controller"] == 3
+    make = lambda p: controllers.make_controller("ctc", None, params=p, active_joints=3, control_dt=1e-3)  # noqa: E731
+    assert make("tuned").params["Kp"][0] == 123.0 and make("tuned_puma").params["Kp"][0] == 45.0
+    from benchmarks.paper import tuned_entry
+
+    assert tuned_entry("tuned", "puma", "ctc") == "tuned_puma" and tuned_entry("tuned", "generous", "ctc") == "tuned"
+    assert tuned_entry("tuned", "puma", "pid") == "tuned"  # no tuned_puma entry: the tuned one
+    path.write_text(json.dumps({"ctc": {"Kp": 123.0}}))
+    with pytest.raises(ValueError, match="tuned_puma"):
+        make("tuned_puma")
 
 
-def test_local_candidates_stay_in_range_and_are_seeded():
-    centre = tune.candidates("afismc_do", 5, seed=0)[3]
-    local = tune.local_candidates("afismc_do", centre, 20, seed=0)
-    paper = tune._paper_values("afismc_do")
-    assert local == tune.local_candidates("afismc_do", centre, 20, seed=0)
-    for cand in local:
-        for key, value in cand.items():
-            assert max(paper[key] / tune.RANGE_FACTOR, tune.FLOORS.get(key, 0.0)) <= value <= paper[key] * tune.RANGE_FACTOR
-    assert local != [centre] * 20
-
-
-def test_every_candidate_is_a_valid_controller():
-    # the search never proposes what the law itself rejects, e.g. (40): lambda_min(K_o) > 1/2
-    for name in tune.SEARCH_SPACE:
-        cands = tune.candidates(name, 30, seed=0)
-        cands += tune.local_candidates(name, min(cands, key=lambda c: sum(c.values())), 30, seed=0)
-        for cand in cands:
-            controllers.make_controller(name, None, params=cand, active_joints=3, control_dt=1e-3)
-
-
-def test_an_invalid_candidate_scores_as_a_failure():
-    scen = tune.training_scenarios(1, seed=1, duration=0.05)[0]
-    assert tune._score(("afismc_do", {"K_o": 0.4}, scen, 0.05, 0)) == tune.DIVERGED_PENALTY
+def test_committed_tuned_params_record_the_procedure():
+    table = json.loads(controllers.TUNED_PARAMS_PATH.read_text())
+    meta = table["_meta"]
+    assert meta["sampler"] in ("tpe", "cmaes", "random") and isinstance(meta["seed"], int)
+    suite = meta["suite"]
+    assert len(suite) >= 16
+    for j in (1, 2, 3):
+        assert any(f["type"] == "gain" and f["joint"] == j and f["value"] <= 0.2 for s in suite for f in s["faults"])
+    for set_name, entries in (("tuned", table), ("tuned_puma", table["tuned_puma"])):
+        for name in tune.SEARCH_SPACE:
+            assert name in entries, (set_name, name)
+            m = meta["sets"][set_name][name]
+            assert m["sampler"] == meta["sampler"] and m["trials"] >= 150 and m["seed"] == meta["seed"]
+            assert m["suite"] == [s["name"] for s in suite]
+            lo_hi = tune.SEARCH_SPACE[name]
+            assert all(lo_hi[k][0] <= v <= lo_hi[k][1] for k, v in entries[name].items())
