@@ -428,16 +428,22 @@ def tune(names: list[str], *, out: str | os.PathLike = "results/tune", storage: 
     optuna.storages.RDBStorage(storage) if not storage.startswith("sqlite:") else _storage(storage)
     t0 = time.perf_counter()
     if workers > 1 and len(jobs) > 1:
-        import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
+
+        from .sweep import _local_context, _worker_environment, _worker_init
 
         # the generous studies first (the paper's setting), within a mode the slow laws first
         # (longest job first, so that the two processes finish together)
         order = sorted(range(len(jobs)), key=lambda i: (jobs[i]["mode"] != "generous",
                                                         jobs[i]["name"] not in ("pid", "nftsmc", "ismc")))
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = {i: pool.submit(_study_job, jobs[i]) for i in order}
-            summaries = [futures[i].result() for i in range(len(jobs))]
+        # the sweep's worker set-up: one BLAS/OpenMP thread (the same values for any worker count)
+        # and, with no more workers than cores, one core per worker
+        with _worker_environment():
+            ctx = _local_context()
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                     initargs=(ctx.Value("i", 0), workers)) as pool:
+                futures = {i: pool.submit(_study_job, jobs[i]) for i in order}
+                summaries = [futures[i].result() for i in range(len(jobs))]
     else:
         summaries = [_study_job(j) for j in jobs]
     wall = time.perf_counter() - t0

@@ -184,11 +184,17 @@ def validate(names: list[str], *, params_file: str | os.PathLike | None = None, 
                              "scenarios": suite[c: c + CHUNK], "seed": 0})
     t0 = time.perf_counter()
     if workers > 1:
-        import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            results = list(pool.map(_job, jobs))
+        from .sweep import _local_context, _worker_environment, _worker_init
+
+        # the sweep's worker set-up: one BLAS/OpenMP thread (bit-identical results for any worker
+        # count) and, with no more workers than cores, one core per worker
+        with _worker_environment():
+            ctx = _local_context()
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                                     initargs=(ctx.Value("i", 0), workers)) as pool:
+                results = list(pool.map(_job, jobs))
     else:
         results = [_job(j) for j in jobs]
     wall = time.perf_counter() - t0
@@ -264,6 +270,10 @@ def render_validation_section(rows: list[dict] | None = None, summary: dict | No
     return L
 
 
+def _g(x: Any) -> str:
+    return "—" if x is None or not math.isfinite(float(x)) else format(float(x), ".4g")
+
+
 def _paper_ordering(rows: list[dict], summary: dict) -> list[str]:
     """The ordering of the tuned controllers on the paper's two scenarios (one deterministic run
     each, no interval), next to what the held-out data supports."""
@@ -278,7 +288,7 @@ def _paper_ordering(rows: list[dict], summary: dict) -> list[str]:
             key = lambda r: (r["diverged"], r["rmse_max"] if r["rmse_max"] is not None else math.inf)  # noqa: E731
             order = sorted(sel, key=key)
             L.append(f"* `{mode}`, `{scen}`: " + " < ".join(
-                f"{r['policy']} ({'diverged' if r['diverged'] else format(r['rmse_max'], '.4g') + ' rad'}"
+                f"{r['policy']} ({'diverged' if r['diverged'] else _g(r['rmse_max']) + ' rad'}"
                 f"{', stable' if r.get('stable') else ', not stable' if r.get('stable') is False else ''})"
                 for r in order) + " (worst-joint RMSE of one deterministic 40-s run: no interval)")
         best = [p for p in stats[mode] if "afismc_do" in (p["a"], p["b"])]

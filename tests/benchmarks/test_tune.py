@@ -227,3 +227,18 @@ def test_committed_tuned_params_record_the_procedure():
             assert m["suite"] == [s["name"] for s in suite]
             lo_hi = tune.SEARCH_SPACE[name]
             assert all(lo_hi[k][0] <= v <= lo_hi[k][1] for k, v in entries[name].items())
+
+
+def test_validation_section_renders_the_summary_and_the_paper_ordering():
+    rng = np.random.default_rng(1)
+    per = {"generous": {"afismc_do": {"rmse": list(rng.uniform(0.001, 0.002, 30)), "stable": [True] * 30},
+                        "ctc": {"rmse": list(rng.uniform(0.01, 0.02, 30)), "stable": [True] * 29 + [False]}}}
+    summary = validate.summarise(per, resamples=200)
+    summary["meta"] = {"n_scenarios": 30, "per_stratum": 2, "seed": 1000, "duration_s": 5.0, "resamples": 200,
+                       "wall_s": 1.0, "workers": 1, "sets": {"generous": "tuned"}}
+    assert summary["stats"]["generous"]["ctc"]["success_rate"][0] == pytest.approx(29 / 30)
+    rows = [{"params": "tuned", "scenario": "fault", "actuator_limits": "generous", "policy": p, "diverged": False,
+             "rmse_max": x, "stable": True} for p, x in (("ctc", 0.02), ("afismc_do", 0.004))]
+    text = "\n".join(validate.render_validation_section(rows, summary))
+    assert "afismc_do beats ctc" in text and "| ctc | 96.7 %" in text
+    assert "afismc_do (0.004 rad, stable) < ctc (0.02 rad, stable)" in text
