@@ -157,6 +157,18 @@ def summarise(per_scenario: dict[str, dict[str, dict[str, list]]], *, resamples:
     return {"stats": stats, "paired": paired}
 
 
+def _sets_digest(table: dict[str, Any], modes) -> dict[str, str]:
+    """SHA-256 of each validated set's parameters (canonical JSON), per set name."""
+    import hashlib
+
+    out = {}
+    for set_name, entries in (("tuned", {k: v for k, v in table.items() if k not in ("_meta", "tuned_puma")}),
+                              ("tuned_puma", table.get("tuned_puma") or {})):
+        text = json.dumps(entries, sort_keys=True, separators=(",", ":"))
+        out[set_name] = hashlib.sha256(text.encode()).hexdigest()[:16]
+    return out
+
+
 def validate(names: list[str], *, params_file: str | os.PathLike | None = None, seed: int = DEFAULT_SEED,
              duration: float = DEFAULT_DURATION, per_stratum: int = PER_STRATUM, workers: int = 2,
              modes: tuple[str, ...] = ("generous", "puma"), resamples: int = DEFAULT_RESAMPLES,
@@ -211,6 +223,7 @@ def validate(names: list[str], *, params_file: str | os.PathLike | None = None, 
         "command": "puma560 validate", "seed": seed, "duration_s": duration, "per_stratum": per_stratum,
         "n_scenarios": len(suite), "strata": sorted({s["stratum"] for s in suite}), "modes": list(modes),
         "sets": {m: SET_NAMES[m] for m in modes}, "params_file": params_file.name,
+        "params_sha256": _sets_digest(table, modes),
         "tuned_meta": {k: v for k, v in (table.get("_meta") or {}).items() if k in ("sampler", "trials", "seed")},
         "resamples": resamples, "bootstrap": "percentile, numpy default_rng(0)", "cvar_level": CVAR_LEVEL,
         "rmse": "worst-joint RMSE, rad; diverged or above 1 rad counts 1 rad",
@@ -218,6 +231,36 @@ def validate(names: list[str], *, params_file: str | os.PathLike | None = None, 
     summary["scenarios"] = [{"name": s["name"], "stratum": s["stratum"]} for s in suite]
     summary["per_scenario"] = per
     return summary
+
+
+def merge_into(path: str | os.PathLike, summary: dict[str, Any]) -> dict[str, Any]:
+    """``summary`` with the other actuator modes of the summary at ``path`` kept, when that one
+    validated the same suite (seed, duration, scenarios per stratum) and the same values of
+    those modes' sets (``params_sha256``); otherwise ``summary`` alone.  (Lets the modes run as separate commands.)"""
+    path = Path(path)
+    if not path.exists():
+        return summary
+    try:
+        old = json.loads(path.read_text())
+        om, nm = old["meta"], summary["meta"]
+    except (ValueError, KeyError, TypeError):
+        return summary
+    same = all(om.get(k) == nm.get(k) for k in ("seed", "duration_s", "per_stratum"))
+    if not same:
+        return summary
+    merged = json.loads(json.dumps(summary))
+    for mode in om["modes"]:
+        set_name = om["sets"][mode]
+        if mode in nm["modes"] or (om.get("params_sha256") or {}).get(set_name) != nm["params_sha256"].get(set_name):
+            continue  # re-validated now, or validated with other parameter values
+        for key in ("stats", "paired", "per_scenario"):
+            merged[key][mode] = old[key][mode]
+        merged["meta"]["modes"].append(mode)
+        merged["meta"]["sets"][mode] = om["sets"][mode]
+        merged["meta"].setdefault("wall_s_by_mode_run", {})[mode] = om.get("wall_s")
+    merged["meta"].setdefault("wall_s_by_mode_run", {})["+".join(nm["modes"])] = nm["wall_s"]
+    merged["meta"]["wall_s"] = sum(merged["meta"]["wall_s_by_mode_run"].values())
+    return merged
 
 
 def _ci(x: list[float], digits: int = 4, pct: bool = False) -> str:
@@ -345,7 +388,7 @@ def main(args: argparse.Namespace) -> int:
                            per_stratum=args.per_stratum, workers=args.workers, modes=modes, resamples=args.resamples)
         atomic_write_json(out / "validation_summary.json", summary)
         if summary_file is not None:
-            atomic_write_json(summary_file, summary)
+            atomic_write_json(summary_file, merge_into(summary_file, summary))
     import logging
 
     log = logging.getLogger(__name__)

@@ -146,7 +146,7 @@ def _load_tuned(name: str, which: str = "tuned") -> dict[str, Any]:
         if not isinstance(table, dict):
             raise ValueError(f"{TUNED_PARAMS_PATH} has no 'tuned_puma' set; rerun puma560 tune with --actuator-limits puma")
     if name not in table:
-        raise ValueError(f"{TUNED_PARAMS_PATH} has no {which!r} entry for {name!r}; it has "
+        raise ValueError(f"{TUNED_PARAMS_PATH} has no entry for {name!r} in set {which!r}; it has "
                          f"{sorted(k for k in table if k not in ('_meta', 'tuned_puma'))}")
     return dict(table[name])
 

@@ -242,3 +242,23 @@ def test_validation_section_renders_the_summary_and_the_paper_ordering():
     text = "\n".join(validate.render_validation_section(rows, summary))
     assert "afismc_do beats ctc" in text and "| ctc | 96.7 %" in text
     assert "afismc_do (0.004 rad, stable) < ctc (0.02 rad, stable)" in text
+
+
+def test_summaries_of_separate_modes_merge_only_for_the_same_sets(tmp_path):
+    table = {"ctc": {"Kp": 1.0}, "tuned_puma": {"ctc": {"Kp": 2.0}}}
+    per = {"generous": {"ctc": {"rmse": [0.1, 0.2], "stable": [True, False]}}}
+
+    def summary(mode, tab):
+        s = validate.summarise({mode: per["generous"]}, resamples=100)
+        s["per_scenario"] = {mode: per["generous"]}
+        s["meta"] = {"seed": 1, "duration_s": 5.0, "per_stratum": 1, "modes": [mode], "wall_s": 1.0,
+                     "sets": {mode: {"generous": "tuned", "puma": "tuned_puma"}[mode]},
+                     "params_sha256": validate._sets_digest(tab, [mode])}
+        return s
+
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(summary("generous", table)))
+    merged = validate.merge_into(path, summary("puma", table))
+    assert merged["meta"]["modes"] == ["puma", "generous"] and set(merged["stats"]) == {"puma", "generous"}
+    other = {"ctc": {"Kp": 9.0}, "tuned_puma": {"ctc": {"Kp": 2.0}}}  # the generous set changed since
+    assert validate.merge_into(path, summary("puma", other))["meta"]["modes"] == ["puma"]
