@@ -157,15 +157,15 @@ def summarise(per_scenario: dict[str, dict[str, dict[str, list]]], *, resamples:
     return {"stats": stats, "paired": paired}
 
 
-def _sets_digest(table: dict[str, Any], modes) -> dict[str, str]:
-    """SHA-256 of each validated set's parameters (canonical JSON), per set name."""
+def _sets_digest(table: dict[str, Any], modes=None) -> dict[str, dict[str, str]]:
+    """SHA-256 (16 hex digits) of each controller's parameters (canonical JSON), per set name."""
     import hashlib
 
-    out = {}
+    out: dict[str, dict[str, str]] = {}
     for set_name, entries in (("tuned", {k: v for k, v in table.items() if k not in ("_meta", "tuned_puma")}),
                               ("tuned_puma", table.get("tuned_puma") or {})):
-        text = json.dumps(entries, sort_keys=True, separators=(",", ":"))
-        out[set_name] = hashlib.sha256(text.encode()).hexdigest()[:16]
+        out[set_name] = {name: hashlib.sha256(json.dumps(p, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:16]
+                         for name, p in entries.items()}
     return out
 
 
@@ -223,7 +223,7 @@ def validate(names: list[str], *, params_file: str | os.PathLike | None = None, 
         "command": "puma560 validate", "seed": seed, "duration_s": duration, "per_stratum": per_stratum,
         "n_scenarios": len(suite), "strata": sorted({s["stratum"] for s in suite}), "modes": list(modes),
         "sets": {m: SET_NAMES[m] for m in modes}, "params_file": params_file.name,
-        "params_sha256": _sets_digest(table, modes),
+        "params_sha256": _sets_digest(table), "controllers": {m: list(names) for m in modes},
         "tuned_meta": {k: v for k, v in (table.get("_meta") or {}).items() if k in ("sampler", "trials", "seed")},
         "resamples": resamples, "bootstrap": "percentile, numpy default_rng(0)", "cvar_level": CVAR_LEVEL,
         "rmse": "worst-joint RMSE, rad; diverged or above 1 rad counts 1 rad",
@@ -233,34 +233,56 @@ def validate(names: list[str], *, params_file: str | os.PathLike | None = None, 
     return summary
 
 
-def merge_into(path: str | os.PathLike, summary: dict[str, Any]) -> dict[str, Any]:
-    """``summary`` with the other actuator modes of the summary at ``path`` kept, when that one
-    validated the same suite (seed, duration, scenarios per stratum) and the same values of
-    those modes' sets (``params_sha256``); otherwise ``summary`` alone.  (Lets the modes run as separate commands.)"""
+def merge_into(path: str | os.PathLike, summary: dict[str, Any], *, resamples: int | None = None) -> dict[str, Any]:
+    """``summary`` plus the (mode, controller) results of the summary at ``path`` that it does not
+    have, where that one validated the same suite (seed, duration, scenarios per stratum) and the
+    same parameter values of that controller's set (``params_sha256``); the statistics and the
+    paired comparisons are then recomputed from the merged per-scenario values.  Lets modes and
+    controllers be validated by separate commands; anything else gives ``summary`` alone."""
     path = Path(path)
     if not path.exists():
         return summary
     try:
         old = json.loads(path.read_text())
         om, nm = old["meta"], summary["meta"]
+        old_per = old["per_scenario"]
     except (ValueError, KeyError, TypeError):
         return summary
-    same = all(om.get(k) == nm.get(k) for k in ("seed", "duration_s", "per_stratum"))
-    if not same:
+    if not all(om.get(k) == nm.get(k) for k in ("seed", "duration_s", "per_stratum")):
         return summary
     merged = json.loads(json.dumps(summary))
-    for mode in om["modes"]:
+    per = merged["per_scenario"]
+    added = False
+    for mode, table in old_per.items():
         set_name = om["sets"][mode]
-        if mode in nm["modes"] or (om.get("params_sha256") or {}).get(set_name) != nm["params_sha256"].get(set_name):
-            continue  # re-validated now, or validated with other parameter values
-        for key in ("stats", "paired", "per_scenario"):
-            merged[key][mode] = old[key][mode]
-        merged["meta"]["modes"].append(mode)
-        merged["meta"]["sets"][mode] = om["sets"][mode]
-        merged["meta"].setdefault("wall_s_by_mode_run", {})[mode] = om.get("wall_s")
-    merged["meta"].setdefault("wall_s_by_mode_run", {})["+".join(nm["modes"])] = nm["wall_s"]
-    merged["meta"]["wall_s"] = sum(merged["meta"]["wall_s_by_mode_run"].values())
+        for name, values in table.items():
+            if name in per.get(mode, {}):
+                continue  # validated again now
+            if (om.get("params_sha256") or {}).get(set_name, {}).get(name) != nm["params_sha256"].get(set_name, {}).get(name):
+                continue  # validated with other parameter values
+            per.setdefault(mode, {})[name] = values
+            merged["meta"]["sets"][mode] = set_name
+            added = True
+    if not added:
+        return summary
+    order = [m for m in ("generous", "puma") if m in per]
+    per = {m: {n: per[m][n] for n in sorted(per[m], key=_controller_order)} for m in order}
+    stats = summarise(per, resamples=resamples or int(nm.get("resamples", DEFAULT_RESAMPLES)), seed=0)
+    merged.update(stats)
+    merged["per_scenario"] = per
+    merged["meta"]["modes"] = order
+    merged["meta"]["controllers"] = {m: list(per[m]) for m in order}
+    runs = list(om.get("runs") or [{"modes": om.get("modes"), "wall_s": om.get("wall_s")}])
+    merged["meta"]["runs"] = runs + [{"modes": nm["modes"], "controllers": nm.get("controllers"), "wall_s": nm["wall_s"]}]
+    merged["meta"]["wall_s"] = float(sum(r["wall_s"] or 0.0 for r in merged["meta"]["runs"]))
     return merged
+
+
+def _controller_order(name: str) -> int:
+    from .tune import SEARCH_SPACE
+
+    names = list(SEARCH_SPACE)
+    return names.index(name) if name in names else len(names)
 
 
 def _ci(x: list[float], digits: int = 4, pct: bool = False) -> str:

@@ -244,21 +244,27 @@ def test_validation_section_renders_the_summary_and_the_paper_ordering():
     assert "afismc_do (0.004 rad, stable) < ctc (0.02 rad, stable)" in text
 
 
-def test_summaries_of_separate_modes_merge_only_for_the_same_sets(tmp_path):
-    table = {"ctc": {"Kp": 1.0}, "tuned_puma": {"ctc": {"Kp": 2.0}}}
-    per = {"generous": {"ctc": {"rmse": [0.1, 0.2], "stable": [True, False]}}}
+def test_summaries_of_separate_runs_merge_only_for_the_same_sets(tmp_path):
+    table = {"ctc": {"Kp": 1.0}, "pid": {"Kp": 3.0}, "tuned_puma": {"ctc": {"Kp": 2.0}}}
+    values = {"rmse": [0.1, 0.2, 0.3], "stable": [True, False, True]}
 
-    def summary(mode, tab):
-        s = validate.summarise({mode: per["generous"]}, resamples=100)
-        s["per_scenario"] = {mode: per["generous"]}
+    def summary(mode, names, tab):
+        per = {mode: {n: values for n in names}}
+        s = validate.summarise(per, resamples=100)
+        s["per_scenario"] = per
         s["meta"] = {"seed": 1, "duration_s": 5.0, "per_stratum": 1, "modes": [mode], "wall_s": 1.0,
-                     "sets": {mode: {"generous": "tuned", "puma": "tuned_puma"}[mode]},
-                     "params_sha256": validate._sets_digest(tab, [mode])}
+                     "resamples": 100, "sets": {mode: {"generous": "tuned", "puma": "tuned_puma"}[mode]},
+                     "params_sha256": validate._sets_digest(tab)}
         return s
 
     path = tmp_path / "s.json"
-    path.write_text(json.dumps(summary("generous", table)))
-    merged = validate.merge_into(path, summary("puma", table))
-    assert merged["meta"]["modes"] == ["puma", "generous"] and set(merged["stats"]) == {"puma", "generous"}
-    other = {"ctc": {"Kp": 9.0}, "tuned_puma": {"ctc": {"Kp": 2.0}}}  # the generous set changed since
-    assert validate.merge_into(path, summary("puma", other))["meta"]["modes"] == ["puma"]
+    path.write_text(json.dumps(summary("generous", ["ctc"], table)))
+    merged = validate.merge_into(path, summary("generous", ["pid"], table))
+    assert list(merged["per_scenario"]["generous"]) == ["pid", "ctc"]  # SEARCH_SPACE order
+    assert [(p["a"], p["b"]) for p in merged["paired"]["generous"]] == [("pid", "ctc")]  # recomputed
+    path.write_text(json.dumps(merged))
+    both = validate.merge_into(path, summary("puma", ["ctc"], table))
+    assert both["meta"]["modes"] == ["generous", "puma"] and both["meta"]["wall_s"] == 3.0
+    other = dict(table, ctc={"Kp": 9.0})  # the generous ctc set changed since: not merged
+    kept = validate.merge_into(path, summary("puma", ["ctc"], other))
+    assert list(kept["per_scenario"]["generous"]) == ["pid"]
