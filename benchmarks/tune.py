@@ -486,6 +486,38 @@ def tune(names: list[str], *, out: str | os.PathLike = "results/tune", storage: 
     return result
 
 
+#: The ``_meta`` fields two tunes must share for their sets to go into one parameter file.
+SAME_PROCEDURE = ("sampler", "trials", "seed", "suite", "episode_duration_s", "rungs", "objective", "pruning")
+
+
+def merge_params(path: str | os.PathLike, result: dict[str, Any]) -> dict[str, Any]:
+    """``result`` plus the (set, controller) entries of the parameter file at ``path`` that it
+    does not have, when that file was written by the same procedure (:data:`SAME_PROCEDURE`);
+    otherwise ``result`` alone.  Lets controllers and modes be tuned by separate commands (each
+    study is independent) and still land in one file."""
+    path = Path(path)
+    try:
+        old = json.loads(path.read_text()) if path.exists() else None
+        om = old["_meta"] if old else None
+    except (ValueError, KeyError, TypeError):
+        return result
+    if not om or "sets" not in om or any(om.get(k) != result["_meta"].get(k) for k in SAME_PROCEDURE):
+        return result
+    merged = json.loads(json.dumps(result))
+    sets = merged["_meta"]["sets"]
+    for set_name, table in om["sets"].items():
+        for name, meta in table.items():
+            if name in sets.get(set_name, {}):
+                continue
+            src = old if set_name == "tuned" else old.get("tuned_puma", {})
+            dst = merged if set_name == "tuned" else merged.setdefault("tuned_puma", {})
+            dst[name] = src[name]
+            sets.setdefault(set_name, {})[name] = meta
+    walls = list(om.get("wall_s_runs") or [om.get("wall_s_all_studies")])
+    merged["_meta"]["wall_s_runs"] = walls + [result["_meta"]["wall_s_all_studies"]]
+    return merged
+
+
 def pareto_figure(summaries: list[dict[str, Any]], path: str | os.PathLike) -> Path:
     """Tracking (mean worst-joint RMSE, rad) against chattering (mean c) of every complete trial,
     one panel per actuator mode, one colour per controller; each controller's Pareto front is a line."""
@@ -576,7 +608,7 @@ def main(args: argparse.Namespace) -> int:
                       sampler=args.sampler, workers=args.workers, modes=modes, progress=args.progress)
         atomic_write_json(out / "tuned_params.json", result)
         if params_file is not None:
-            atomic_write_json(params_file, result)
+            atomic_write_json(params_file, merge_params(params_file, result))
     import logging
 
     log = logging.getLogger(__name__)

@@ -306,7 +306,7 @@ def render_validation_section(rows: list[dict] | None = None, summary: dict | No
              f"{m['seed']}, harder tails), {m['duration_s']:g} s each; `tuned` under `generous` limits, `tuned_puma` "
              f"under `puma` limits. Success = `stable`; r = worst-joint RMSE (rad; a diverged run counts 1 rad). "
              f"Brackets: 95 % percentile bootstrap intervals ({m['resamples']} resamples). Wall time "
-             f"{m['wall_s']:.0f} s on {m['workers']} processes.")
+             f"{m['wall_s']:.0f} s of validation runs (worker processes: {m['workers']}).")
     L.append("")
     for mode, table in summary["stats"].items():
         L.append(f"### actuator limits = `{mode}` (set `{m['sets'][mode]}`)")

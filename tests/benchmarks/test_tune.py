@@ -268,3 +268,18 @@ def test_summaries_of_separate_runs_merge_only_for_the_same_sets(tmp_path):
     other = dict(table, ctc={"Kp": 9.0})  # the generous ctc set changed since: not merged
     kept = validate.merge_into(path, summary("puma", ["ctc"], other))
     assert list(kept["per_scenario"]["generous"]) == ["pid"]
+
+
+def test_parameter_files_of_separate_tunes_merge_only_for_the_same_procedure(tmp_path):
+    common = {k: 1 for k in tune.SAME_PROCEDURE}
+    a = {"ctc": {"Kp": 1.0}, "_meta": {**common, "wall_s_all_studies": 5.0,
+                                       "sets": {"tuned": {"ctc": {"trials": 150}}}}}
+    b = {"tuned_puma": {"pid": {"Kp": 2.0}}, "_meta": {**common, "wall_s_all_studies": 7.0,
+                                                       "sets": {"tuned_puma": {"pid": {"trials": 150}}}}}
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(a))
+    m = tune.merge_params(path, b)
+    assert m["ctc"] == {"Kp": 1.0} and m["tuned_puma"] == {"pid": {"Kp": 2.0}}
+    assert set(m["_meta"]["sets"]) == {"tuned", "tuned_puma"} and m["_meta"]["wall_s_runs"] == [5.0, 7.0]
+    b["_meta"]["seed"] = 2  # another procedure: not merged
+    assert "ctc" not in tune.merge_params(path, b)
