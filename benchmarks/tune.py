@@ -400,7 +400,11 @@ def study_summary(study) -> dict[str, Any]:
             "paper_value": paper.value if paper is not None else None,
             "finished": sum(t.state in (TrialState.COMPLETE, TrialState.PRUNED) for t in trials),
             "complete": len(complete), "pruned": sum(t.state == TrialState.PRUNED for t in trials),
-            "wall_s": float(study.user_attrs.get("wall_s", 0.0)), "trials": rows}
+            # the sum of the trials' own wall times (from the storage's timestamps, so an
+            # interrupted and resumed study counts every trial it finished once)
+            "wall_s": float(sum((t.datetime_complete - t.datetime_start).total_seconds() for t in trials
+                                if t.datetime_complete and t.datetime_start)),
+            "trials": rows}
 
 
 def _study_job(job: dict[str, Any]) -> dict[str, Any]:
