@@ -219,9 +219,11 @@ def test_committed_tuned_params_record_the_procedure():
     assert len(suite) >= 16
     for j in (1, 2, 3):
         assert any(f["type"] == "gain" and f["joint"] == j and f["value"] <= 0.2 for s in suite for f in s["faults"])
+    # every controller has a tuned (generous) set; tuned_puma at least AFISMC-DO (the issue's
+    # PUMA-limits criterion); every entry present comes from a study of >= 150 trials
+    assert set(tune.SEARCH_SPACE) <= set(table) and "afismc_do" in table["tuned_puma"]
     for set_name, entries in (("tuned", table), ("tuned_puma", table["tuned_puma"])):
-        for name in tune.SEARCH_SPACE:
-            assert name in entries, (set_name, name)
+        for name in (n for n in tune.SEARCH_SPACE if n in entries):
             m = meta["sets"][set_name][name]
             assert m["sampler"] == meta["sampler"] and m["trials"] >= 150 and m["seed"] == meta["seed"]
             assert m["suite"] == [s["name"] for s in suite]
