@@ -343,6 +343,14 @@ def _paper_ordering(rows: list[dict], summary: dict) -> list[str]:
     """The ordering of the tuned controllers on the paper's two scenarios (one deterministic run
     each, no interval), next to what the held-out data supports."""
     L = ["### Ordering on the paper's two scenarios (tuned sets)", ""]
+    puma_rows = [r for r in rows if r.get("params") == "tuned" and r.get("actuator_limits") == "puma"]
+    if puma_rows:
+        own = sorted({r["policy"] for r in puma_rows if r.get("params_entry") == "tuned_puma"})
+        other = sorted({r["policy"] for r in puma_rows if r.get("params_entry") != "tuned_puma"})
+        L.append(f"* Under the PUMA limits the `tuned` rows use `tuned_puma` (tuned under those limits) for "
+                 f"{', '.join(own) or 'no controller'}" + (f"; for {', '.join(other)} the file has no `tuned_puma` "
+                                                           "entry and the generous `tuned` set is used" if other else "")
+                 + ".")
     stats = summary["paired"]
     for mode in summary["stats"]:
         for scen in ("normal", "fault"):
@@ -356,14 +364,25 @@ def _paper_ordering(rows: list[dict], summary: dict) -> list[str]:
                 f"{r['policy']} ({'diverged' if r['diverged'] else _g(r['rmse_max']) + ' rad'}"
                 f"{', stable' if r.get('stable') else ', not stable' if r.get('stable') is False else ''})"
                 for r in order) + " (worst-joint RMSE of one deterministic 40-s run: no interval)")
-        best = [p for p in stats[mode] if "afismc_do" in (p["a"], p["b"])]
-        if best:
-            beats = [(p["b"] if p["a"] == "afismc_do" else p["a"]) for p in best
-                     if (p["rmse"]["verdict"] == "A beats B") == (p["a"] == "afismc_do")
-                     and p["rmse"]["verdict"] != "no difference shown"]
-            L.append(f"* held out, `{mode}`: AFISMC-DO beats {', '.join(beats) if beats else 'no controller'} on r "
-                     f"(paired 95 % intervals); the paper's claim that AFISMC-DO is the most accurate holds on the "
-                     f"held-out scenarios only against those.")
+        beats, loses, ties = [], [], []
+        for p in stats[mode]:
+            if "afismc_do" not in (p["a"], p["b"]):
+                continue
+            other = p["b"] if p["a"] == "afismc_do" else p["a"]
+            v = p["rmse"]["verdict"]
+            if v == "no difference shown":
+                ties.append(other)
+            elif (v == "A beats B") == (p["a"] == "afismc_do"):
+                beats.append(other)
+            else:
+                loses.append(other)
+        if beats or loses or ties:
+            L.append(f"* held out, `{mode}` (paired 95 % intervals of the mean r): AFISMC-DO beats "
+                     f"{', '.join(beats) or 'no controller'}; "
+                     f"{'is beaten by ' + ', '.join(loses) if loses else 'is beaten by no controller'}; "
+                     f"no difference shown against {', '.join(ties) or 'none'}.  The paper's claim that "
+                     f"AFISMC-DO is the most accurate {'holds' if not loses and not ties else 'does not hold'} "
+                     f"on the held-out scenarios.")
     L.append("")
     return L
 
