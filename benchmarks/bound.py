@@ -239,7 +239,7 @@ def plant_torque(env: Any, t, q, qd, u, t_switch=None):
     last RK4 stage of the interval before it (evaluated at the node) does not see it."""
     import casadi as ca
 
-    from envs import effects as fx
+    from puma560.envs import effects as fx
 
     if t_switch is None:
         t_switch = t
@@ -297,7 +297,7 @@ def _reference_sx(env: Any, t):
     """q_d(t) of the env's reference, symbolic (the paper's (70) only)."""
     import casadi as ca
 
-    from envs.reference import PaperReference
+    from puma560.envs.reference import PaperReference
 
     ref = env.unwrapped.reference
     if not isinstance(ref, PaperReference):
@@ -386,7 +386,7 @@ def _warm_start(env: Any, seed: int, steps_per_interval: int, n_intervals: int, 
     """Nodes and interval torques from a CTC run (``controllers.make_controller("ctc", env)``
     through :func:`benchmarks.evaluate.evaluate`): the state at each node and the mean
     commanded torque over each interval.  A diverged run is padded with the reference."""
-    import controllers
+    from puma560 import controllers
 
     from .evaluate import evaluate
 
@@ -570,7 +570,7 @@ def solve_bound(env_id: str, env_kwargs: dict[str, Any] | None = None, *, durati
         t_ws = time.perf_counter() - t_setup
         # a trajectory the env would end as diverged is not admissible: the env's limits on
         # q (the joint range +- pi, or the range itself if MuJoCo enforces it) and on |qd|
-        from envs.model import JOINT_LIMITS
+        from puma560.envs.model import JOINT_LIMITS
 
         pad = 0.0 if base.joint_limits else math.pi
         vmax = base.divergence_velocity

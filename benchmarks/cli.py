@@ -16,7 +16,7 @@ import sys
 
 #: Loggers of the project; ``-v`` / ``-q`` set their level (default INFO: the "wrote ..."
 #: messages; ``-q`` warnings only, ``-qq`` errors only; ``-v`` DEBUG).
-LOGGERS = ("benchmarks", "envs", "controllers")
+LOGGERS = ("puma560",)
 
 
 def add_progress_argument(parser: argparse.ArgumentParser, *, default: bool) -> None:
@@ -64,16 +64,16 @@ def configure_logging(verbose: int = 0, quiet: int = 0) -> int:
 
 #: subcommand -> module
 SUBCOMMANDS = {
-    "reproduce": "benchmarks.reproduce",
-    "paper": "benchmarks.paper",
-    "run": "benchmarks.run",
-    "tune": "benchmarks.tune",
-    "train": "benchmarks.rl.train",
-    "video": "benchmarks.video",
-    "sweep": "benchmarks.sweep",
-    "perf": "benchmarks.perf",
-    "sensitivity": "benchmarks.sensitivity",
-    "bound": "benchmarks.bound",
+    "reproduce": "puma560.benchmarks.reproduce",
+    "paper": "puma560.benchmarks.paper",
+    "run": "puma560.benchmarks.run",
+    "tune": "puma560.benchmarks.tune",
+    "train": "puma560.benchmarks.rl.train",
+    "video": "puma560.benchmarks.video",
+    "sweep": "puma560.benchmarks.sweep",
+    "perf": "puma560.benchmarks.perf",
+    "sensitivity": "puma560.benchmarks.sensitivity",
+    "bound": "puma560.benchmarks.bound",
 }
 
 

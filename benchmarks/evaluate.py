@@ -30,8 +30,8 @@ Row ``k`` of every array describes control interval ``k`` = ``[t[k] - dt, t[k])`
 
 Example
 -------
->>> import controllers, envs
->>> from benchmarks.evaluate import evaluate
+>>> from puma560 import controllers, envs
+>>> from puma560.benchmarks.evaluate import evaluate
 >>> import gymnasium as gym
 >>> env = gym.make("Puma560-v0", duration=0.01)
 >>> res = evaluate(controllers.make_controller("ctc", env), env, seed=0)
@@ -298,7 +298,7 @@ def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, *, duration:
     """
     import gymnasium as gym
 
-    import envs
+    from puma560 import envs
 
     kwargs = _check_env_kwargs(env_kwargs)
     if duration is not None:
@@ -322,7 +322,7 @@ def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, *, duration:
 
 def _is_controller(policy: Any) -> bool:
     try:
-        from controllers.base import Controller
+        from puma560.controllers.base import Controller
     except ImportError:  # pragma: no cover - controllers is part of this package
         return False
     return isinstance(policy, Controller) and isinstance(getattr(policy, "_signals", None), dict)

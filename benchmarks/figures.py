@@ -86,7 +86,7 @@ def draw_all(folder: str | Path, *, rows: list[dict], traces: dict, params: str,
     onsets = [o for o in paper_data.get("fault_onsets_s", []) if o < t_end]  # those inside the runs
     rl_policies = list(rl_policies or [])
     limits_label = f"actuator limits {actuator_limits}"
-    from envs.puma560_env import PUMA_TORQUE_LIMITS
+    from puma560.envs.puma560_env import PUMA_TORQUE_LIMITS
 
     def tr(scen, pol):
         return traces.get((scen, pol, pol if pol in rl_policies else params))

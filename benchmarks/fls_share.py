@@ -26,7 +26,7 @@ computed, with these documented criteria:
 
 Example
 -------
->>> from benchmarks.fls_share import render_fls_share
+>>> from puma560.benchmarks.fls_share import render_fls_share
 >>> lines = render_fls_share({"meta": {"duration": 1.0, "seed": 0}, "rows": []})
 >>> lines[0]
 '## What the FLS contributes (ablation under both FLS input readings)'
@@ -66,8 +66,8 @@ def _rms(x: np.ndarray) -> list[float]:
 def _job(args: tuple[str, str, str | None, float, int]) -> dict[str, Any]:
     """One episode of the ablation -> one row (JSON-able)."""
     policy, scenario, reading, duration, seed = args
-    import controllers
-    import envs  # noqa: F401  (registers the ids)
+    from puma560 import controllers
+    from puma560 import envs  # noqa: F401  (registers the ids)
 
     from .evaluate import evaluate, make_env
     from .metrics import episode_metrics

@@ -63,7 +63,7 @@ def run_measurement_job(job: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``{"env_id", "env_kwargs", "policy", "params", "velocity", "seed", "duration",
     "trace", ...}`` -> the row (metrics + the job's labels) and, with ``trace``, the window of
     true and estimated velocity."""
-    import envs  # noqa: F401  (registers the ids)
+    from puma560 import envs  # noqa: F401  (registers the ids)
 
     from .evaluate import evaluate, make_env
     from .metrics import episode_metrics, velocity_rmse
@@ -134,7 +134,7 @@ def run_measurement(*, duration: float = 40.0, seed: int = 0, workers: int = 1, 
         ``{"rows": [...], "sensor_rows": [...], "traces": {config: {...}}, "survival": {...},
         "headline": {...}, "settings": {...}}``.
     """
-    import controllers
+    from puma560 import controllers
 
     from .paper import CONTROLLERS, SCENARIOS
 
@@ -201,9 +201,9 @@ def run_measurement(*, duration: float = 40.0, seed: int = 0, workers: int = 1, 
                             "ratio": (r["rmse_max"] / full["rmse_max"]) if full["rmse_max"] else None,
                             "survives": survives(r, full)}
             headline[ps] = entry
-    from envs.measurement import PUMA_ENCODER_RESOLUTION
+    from puma560.envs.measurement import PUMA_ENCODER_RESOLUTION
 
-    from controllers.differentiators import DEFAULT_VELOCITY_OPTIONS
+    from puma560.controllers.differentiators import DEFAULT_VELOCITY_OPTIONS
     settings = {"duration_s": float(duration), "seed": seed, "params_sets": sets, "policies": policies,
                 "configs": {k: {"measurement": m, "velocity": v} for k, (m, v) in VELOCITY_CONFIGS.items()},
                 "velocity_options": DEFAULT_VELOCITY_OPTIONS, "encoder_resolution_rad": PUMA_ENCODER_RESOLUTION[:3].tolist(),

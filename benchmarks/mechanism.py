@@ -134,7 +134,7 @@ def loop_poles(g: float, params: dict[str, Any], joint: int = 2) -> np.ndarray:
 def _effect_env(env_kwargs: dict[str, Any] | None):
     import gymnasium as gym
 
-    import envs  # noqa: F401
+    from puma560 import envs  # noqa: F401
 
     return gym.make("Puma560-v0", **(env_kwargs or {})).unwrapped
 
@@ -154,7 +154,7 @@ class _LoopModel:
     """Plant + reference of the linearisation (one NominalModel, one env for friction/load)."""
 
     def __init__(self, env_kwargs: dict[str, Any] | None = None):
-        from controllers.nominal import NominalModel
+        from puma560.controllers.nominal import NominalModel
 
         self.env = _effect_env({k: v for k, v in (env_kwargs or {}).items() if k != "faults"})
         self.n = self.env.active_joints
@@ -283,7 +283,7 @@ def pi_identity_check(result: Any, params: dict[str, Any], dt: float) -> dict[st
     ``v[j] = μ1|σ[j]|^{1/2} sign σ[j] + ξ[j]`` with ``ξ[j]`` the signal ``xi`` of step j − 1
     (the signal is read after the update; ``ξ[0] = 0``).  Returns the max abs error and its
     ratio to ``max|Δ̂|``; also the independent ``v = −M⁻¹u_s`` reading's max difference."""
-    from controllers.nominal import NominalModel
+    from puma560.controllers.nominal import NominalModel
 
     sig = result.signals
     sigma, xi, dhat = (np.asarray(sig[k], dtype=np.float64) for k in ("sigma", "xi", "disturbance_estimate"))
@@ -357,7 +357,7 @@ def design_rule_k_o(g_min: float, params: dict[str, Any]) -> np.ndarray:
         raise ValueError(f"g_min must be a number in (0, 1] (the worst remaining effectiveness), got {g_min!r}")
     K_o = np.atleast_1d(np.asarray(params["K_o"], dtype=np.float64))
     K_o = np.diag(K_o) if K_o.ndim == 1 else K_o
-    from controllers.observer import check_observer_gain
+    from puma560.controllers.observer import check_observer_gain
 
     check_observer_gain(K_o)
     rule = K_o / float(g_min)
@@ -372,7 +372,7 @@ def torque_budget(g: float, *, t_from: float, t_to: float, joint: int = 2, step:
     friction (68) and load (69) of ``Puma560-v0``): the applied torque that tracks exactly.
     With a remaining effectiveness g the command must be ``τ_needed / g``; each actuator
     mode delivers at most ``g · limit``."""
-    from envs.puma560_env import GENEROUS_TORQUE_LIMITS, PUMA_TORQUE_LIMITS
+    from puma560.envs.puma560_env import GENEROUS_TORQUE_LIMITS, PUMA_TORQUE_LIMITS
 
     m = _LoopModel()
     try:
@@ -391,7 +391,7 @@ def torque_budget(g: float, *, t_from: float, t_to: float, joint: int = 2, step:
 
 
 def _params(params: str) -> dict[str, Any]:
-    import controllers
+    from puma560 import controllers
 
     c = controllers.make_controller("afismc_do", None, params=params, active_joints=3, control_dt=1e-3)
     return dict(c.params)
@@ -403,7 +403,7 @@ def _tolist(p: dict[str, Any]) -> dict[str, Any]:
 
 def _identity_run(params: str, *, seed: int, duration: float = 3.0, g: float = 0.15, onset: float = 0.5) -> dict[str, Any]:
     """A short full-precision closed loop (gain fault on actuator 2 at ``onset``) for (PI)."""
-    import controllers
+    from puma560 import controllers
 
     from .evaluate import evaluate, make_env
 
@@ -423,7 +423,7 @@ def _identity_run(params: str, *, seed: int, duration: float = 3.0, g: float = 0
 
 
 def _reference_period() -> float:
-    from envs.reference import READINGS
+    from puma560.envs.reference import READINGS
 
     return 2.0 * math.pi / READINGS["pi_t_over_5"]
 

@@ -234,7 +234,7 @@ def forced_frequencies(fundamentals_hz: Any, *, harmonics: int = FORCED_HARMONIC
 
 def _reference_frequency_hz(result: Any) -> float:
     """Frequency of the env's reference (70), Hz, from the result's ``env_kwargs``."""
-    from envs.reference import READINGS
+    from puma560.envs.reference import READINGS
 
     reading = (getattr(result, "env_kwargs", None) or {}).get("reference", "pi_t_over_5")
     if not isinstance(reading, str) or reading not in READINGS:
@@ -406,7 +406,7 @@ def stability(
         limit), ``over_rating`` (peak torque above the rated torque on some joint),
         ``rmse_windows`` (:func:`rmse_windows`).
     """
-    from envs.puma560_env import PUMA_TORQUE_LIMITS
+    from puma560.envs.puma560_env import PUMA_TORQUE_LIMITS
 
     k = _valid_steps(result)
     t = np.asarray(result.t, dtype=np.float64)[:k]

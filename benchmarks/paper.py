@@ -92,7 +92,7 @@ def lumped_disturbance(result: Any) -> np.ndarray:
     the nominal ``M`` of :class:`controllers.nominal.NominalModel` (equal to the plant's:
     the benchmark has no model error unless asked for).
     """
-    from controllers.nominal import NominalModel
+    from puma560.controllers.nominal import NominalModel
 
     n = result.n
     nom = NominalModel(n)
@@ -109,7 +109,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``{"scenario", "env_id", "env_kwargs", "policy", "params", "seed", "duration",
     "trace", "progress", "position", "fault_onsets"}`` (optional ``"overrides"``, ``"trace_signals"``:
     the controller signals kept in the trace, default :data:`TRACE_SIGNALS`) -> ``{"row", "trace"}``."""
-    import envs  # noqa: F401  (registers the ids)
+    from puma560 import envs  # noqa: F401  (registers the ids)
 
     from .evaluate import evaluate, make_env
     from .metrics import episode_metrics
@@ -120,7 +120,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         params = job["params"]
         policy = load_policy(job["policy"], env, params=params if is_controller(job["policy"]) else "paper")
         if job.get("overrides"):  # sensitivity runs: the set's values with some replaced
-            import controllers
+            from puma560 import controllers
 
             policy = controllers.make_controller(job["policy"], env, **{**_jsonable_params(policy), **job["overrides"]})
         progress = job.get("progress", False)
@@ -200,7 +200,7 @@ def _run_jobs(jobs: list[dict[str, Any]], *, workers: int, progress: bool) -> li
 
 def load_k_o(policy: str, params: str) -> list:
     """The observer gain ``K_o`` of ``policy`` in parameter set ``params`` (as a nested list)."""
-    import controllers
+    from puma560 import controllers
 
     c = controllers.make_controller(policy, None, params=params, active_joints=3, control_dt=1e-3)
     return np.asarray(c.params["K_o"]).tolist()
@@ -362,8 +362,8 @@ def _run_paper(
         :func:`benchmarks.metrics.stability`), ``do_error_rms`` (DO controllers: RMS of ``Δ̂ − Δ``, rad/s²),
         ``parameters`` (the values used).
     """
-    import controllers
-    import envs
+    from puma560 import controllers
+    from puma560 import envs
 
     from . import io
     from .policies import available_policies, check_policy_spec, is_factory_spec, rl_policy_names

@@ -59,7 +59,7 @@ def _bare_stepper():
     """
     import mujoco
 
-    import envs
+    from puma560 import envs
 
     model = envs.load_model(3, joint_limits=False)
     data = mujoco.MjData(model)
@@ -103,7 +103,7 @@ def _recorded_actions(env_id: str, n: int) -> np.ndarray:
     """Torques of a CTC run, replayed open loop so the timing excludes any policy."""
     import gymnasium as gym
 
-    import controllers
+    from puma560 import controllers
 
     env = gym.make(env_id, duration=n * 1e-3 + 1.0)
     ctrl = controllers.make_controller("ctc", env)
@@ -153,7 +153,7 @@ def _env_rate(env_id: str, actions: np.ndarray, repeats: int, warm: int) -> tupl
 def _predict_costs(names, n_calls: int, repeats: int, batch: int = 64) -> dict[str, dict[str, float]]:
     import gymnasium as gym
 
-    import controllers
+    from puma560 import controllers
 
     env = gym.make("Puma560Fault-v0", duration=1.0)
     obs, _ = env.reset(seed=0)
@@ -186,7 +186,7 @@ def _closed_loop_rate(name: str, env_id: str, n: int, repeats: int) -> tuple[flo
     """(closed-loop steps/s, paired bare rate)."""
     import gymnasium as gym
 
-    import controllers
+    from puma560 import controllers
 
     env = gym.make(env_id, duration=n * 1e-3 + 1.0)
     ctrl = controllers.make_controller(name, env)
@@ -234,7 +234,7 @@ def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, s
         result = _measure_single_process(steps, repeats, controllers_to_time)
     result["pinned_core"] = core
     if sweep:
-        from benchmarks.sweep import sweep_throughput
+        from puma560.benchmarks.sweep import sweep_throughput
 
         result["sweep"] = sweep_throughput()
     loop = result["closed_loop"]["afismc_do on Puma560Fault-v0"]["ratio_to_bare"]
@@ -250,7 +250,7 @@ def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, s
 
 
 def _measure_single_process(steps: int, repeats: int, controllers_to_time) -> dict[str, Any]:
-    import controllers
+    from puma560 import controllers
 
     bare = _bare_rate(steps * 5, repeats)
     result: dict[str, Any] = {"bare_mj_step_per_s": bare, "steps": steps, "repeats": repeats}
@@ -306,7 +306,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     if args.out:
-        from benchmarks.io import check_out_file
+        from puma560.benchmarks.io import check_out_file
 
         check_out_file(args.out)  # first: before the measurement, not after it
     if args.steps < 100:
@@ -316,7 +316,7 @@ def main(args: argparse.Namespace) -> int:
     result = measure(steps=args.steps, repeats=args.repeats, sweep=args.sweep)
     print(format_table(result))
     if args.out:
-        from benchmarks.io import atomic_write_json, versions
+        from puma560.benchmarks.io import atomic_write_json, versions
 
         atomic_write_json(args.out, {**result, "versions": versions()})
     return 0

@@ -25,8 +25,8 @@ per policy.  RL policies take neither (their parameters are their weights).
 
 Example
 -------
->>> import gymnasium as gym, envs
->>> from benchmarks.policies import load_policy
+>>> import gymnasium as gym; from puma560 import envs
+>>> from puma560.benchmarks.policies import load_policy
 >>> env = gym.make("Puma560-v0")
 >>> load_policy("afismc_do", env).name
 'afismc_do'
@@ -58,9 +58,9 @@ POLICY_DIR = Path(__file__).resolve().parent.parent / "models" / "policies"
 def _rl_module():
     """``benchmarks.rl.policy`` or None if it does not exist (no RL support yet)."""
     try:
-        return importlib.import_module("benchmarks.rl.policy")
+        return importlib.import_module("puma560.benchmarks.rl.policy")
     except ModuleNotFoundError as exc:
-        if exc.name in ("benchmarks.rl", "benchmarks.rl.policy"):
+        if exc.name in ("puma560.benchmarks.rl", "puma560.benchmarks.rl.policy"):
             return None
         raise
 
@@ -80,14 +80,14 @@ def rl_policy_names(policy_dir: str | Path | None = None) -> list[str]:
 
 def available_policies(policy_dir: str | Path | None = None) -> list[str]:
     """Controller names (paper order) followed by the shipped RL policy names."""
-    import controllers
+    from puma560 import controllers
 
     return list(controllers.available()) + [n for n in rl_policy_names(policy_dir) if n not in controllers.available()]
 
 
 def is_controller(name: str) -> bool:
     """Whether ``name`` is one of the paper's controllers."""
-    import controllers
+    from puma560 import controllers
 
     return isinstance(name, str) and name in controllers.available()
 
@@ -134,7 +134,7 @@ def resolve_factory(spec: str):
 def check_policy_spec(spec: Any, policy_dir: str | Path | None = None) -> str:
     """``spec`` if it is a policy spec that can be resolved without an env, else ValueError
     (the message lists the names and the forms); nothing is built or loaded."""
-    import controllers
+    from puma560 import controllers
 
     if isinstance(spec, Path):
         spec = str(spec)
@@ -187,7 +187,7 @@ def load_policy(name_or_path: str | Path, env: Any, *, params: str | dict | None
         ``params="tuned"`` before ``controllers/tuned_params.json`` exists, options an RL
         policy cannot take, or a factory that does not return a policy.
     """
-    import controllers
+    from puma560 import controllers
 
     if isinstance(name_or_path, Path):
         name_or_path = str(name_or_path)

@@ -9,7 +9,7 @@ differs from that region.
 
 * ``puma560 paper`` writes ``readme_results.json`` (the snapshot of its rows) and
   ``readme_table.md`` (the table) into its output folder;
-* ``python -m benchmarks.readme_results results/paper/metrics.json`` copies the snapshot of
+* ``python -m puma560.benchmarks.readme_results results/paper/metrics.json`` copies the snapshot of
   that run to ``benchmarks/readme_results.json`` and rewrites the README's region, so that
   README, snapshot and run agree (run it after ``make reproduce``, and commit both files).
 
@@ -139,7 +139,7 @@ def update(metrics_json: str | Path, *, snapshot_path: Path = SNAPSHOT_PATH, rea
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1:
-        print("usage: python -m benchmarks.readme_results results/paper/metrics.json", file=sys.stderr)
+        print("usage: python -m puma560.benchmarks.readme_results results/paper/metrics.json", file=sys.stderr)
         return 2
     try:
         update(argv[0])

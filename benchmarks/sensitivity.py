@@ -47,9 +47,9 @@ SCENARIOS = {"normal": "Puma560-v0", "fault": "Puma560Fault-v0"}
 
 def _task(args: tuple[str, str, str, float, int]) -> dict[str, Any]:
     name, scenario, variant, duration, seed = args
-    import controllers
-    from benchmarks.evaluate import evaluate, make_env
-    from benchmarks.metrics import episode_metrics
+    from puma560 import controllers
+    from puma560.benchmarks.evaluate import evaluate, make_env
+    from puma560.benchmarks.metrics import episode_metrics
 
     env = make_env(SCENARIOS[scenario], dict(VARIANTS[variant]), duration=duration)
     try:
@@ -129,7 +129,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from benchmarks.io import atomic_write_json, atomic_write_text, check_out_dir, output_lock, versions
+    from puma560.benchmarks.io import atomic_write_json, atomic_write_text, check_out_dir, output_lock, versions
 
     out = check_out_dir(args.out)  # first: a bad --out is reported before the runs, not after them
     t0 = time.perf_counter()

@@ -205,7 +205,7 @@ def load_distribution(path: str | os.PathLike | None) -> dict[str, Any]:
     """
     import yaml
 
-    from envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
+    from puma560.envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
 
     path = DEFAULT_SCENARIOS_PATH if path is None else Path(path)
     try:
@@ -263,7 +263,7 @@ def make_scenarios(n: int, *, seed: int, duration: float, distribution: Mapping[
         ``{"index", "id", "spec", "episode_seed"}`` with ``spec = {"faults": [...],
         "disturbances": [...]}`` and ``id = envs.scenario_id(spec)``.
     """
-    from envs.scenarios import ScenarioSampler, scenario_id
+    from puma560.envs.scenarios import ScenarioSampler, scenario_id
 
     _check_int(n, "n", lo=0)
     _check_int(seed, "seed", lo=0)
@@ -292,14 +292,14 @@ def make_tasks(scenarios: Sequence[Mapping[str, Any]], policies: Sequence[str], 
 def _make_env(scenario: Mapping[str, Any], duration: float):
     import gymnasium as gym
 
-    import envs  # noqa: F401 - registers the ids
+    from puma560 import envs  # noqa: F401 - registers the ids
 
     return gym.make(ENV_ID, duration=float(duration), faults=list(scenario["faults"]),
                     disturbances=list(scenario["disturbances"]))
 
 
 def _make_policy(name: str, env, options: Mapping[str, Any] | None = None):
-    from benchmarks.policies import load_policy
+    from puma560.benchmarks.policies import load_policy
 
     options = options or {}
     return load_policy(name, env, params=options.get("params", "paper"), policy_kwargs=options.get("policy_kwargs"))
@@ -315,7 +315,7 @@ def scenario_forcing_hz(scenario: Mapping[str, Any]) -> list[float]:
     """Forced lines of a scenario beyond the reference (70) and the load (69), Hz: each sine
     disturbance's frequency, and ``k / period`` (k = 1..10) of each intermittent fault (a
     periodic on/off window)."""
-    from benchmarks.metrics import FORCED_HARMONICS
+    from puma560.benchmarks.metrics import FORCED_HARMONICS
 
     lines: list[float] = []
     for d in scenario.get("disturbances", []):
@@ -351,8 +351,8 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     A plain module-level function of plain data, so the local pool and Ray run the
     very same code.
     """
-    from benchmarks.evaluate import evaluate
-    from benchmarks.metrics import episode_metrics
+    from puma560.benchmarks.evaluate import evaluate
+    from puma560.benchmarks.metrics import episode_metrics
 
     t0, c0 = time.perf_counter(), time.process_time()
     scenario = task["scenario"]
@@ -502,7 +502,7 @@ def read_results(path: str | os.PathLike, *, repair: bool = False) -> list[dict[
     """
     import warnings
 
-    from benchmarks.io import atomic_write_text
+    from puma560.benchmarks.io import atomic_write_text
 
     path = Path(path)
     if not path.exists() or path.stat().st_size == 0:
@@ -642,8 +642,9 @@ def _local_context():
             ctx = mp.get_context("forkserver")
             # The fork server imports these once; every worker forks from it, already loaded
             # (worker_preload also loads the compiled controller step).
-            ctx.set_forkserver_preload(["benchmarks.sweep", "benchmarks.evaluate", "benchmarks.metrics",
-                                        "benchmarks.policies", "envs", "controllers", "benchmarks.worker_preload"])
+            ctx.set_forkserver_preload(["puma560.benchmarks.sweep", "puma560.benchmarks.evaluate", "puma560.benchmarks.metrics",
+                                        "puma560.benchmarks.policies", "puma560.envs", "puma560.controllers",
+                                        "puma560.benchmarks.worker_preload"])
             _forkserver_ours = True
             return ctx
     return mp.get_context("spawn")
@@ -835,7 +836,7 @@ def run_sweep(
     distribution and the package versions; a rerun with other values is refused) and
     ``runs.json`` (every invocation's measured throughput, read by the report).
     """
-    from benchmarks.io import check_out_dir, output_lock
+    from puma560.benchmarks.io import check_out_dir, output_lock
 
     out = check_out_dir(out)  # first: a bad --out is reported before anything else
     n = _check_int(n, "n", lo=1)
@@ -849,14 +850,14 @@ def run_sweep(
     if max_tasks is not None:
         max_tasks = _check_int(max_tasks, "max_tasks", lo=0)
     if isinstance(scenarios, Mapping):
-        from envs.scenarios import ScenarioSampler
+        from puma560.envs.scenarios import ScenarioSampler
 
         distribution = ScenarioSampler(scenarios).distribution
         scenarios_source = "mapping"
     else:
         distribution = load_distribution(scenarios)
         scenarios_source = str(scenarios) if scenarios is not None else str(DEFAULT_SCENARIOS_PATH)
-    from benchmarks.policies import kwargs_for
+    from puma560.benchmarks.policies import kwargs_for
 
     policy_options = None
     if params != "paper" or policy_kwargs:
@@ -879,7 +880,7 @@ def _run_sweep_locked(policies: list[str], n: int, *, out: Path, distribution: d
                       duration: float, seed: int, backend: str, workers: int, ray_address: str | None,
                       single_process_tasks: int, progress: bool, max_tasks: int | None, report: bool,
                       success_rmse: float | None, policy_options: dict[str, Any] | None) -> dict[str, Any]:
-    from benchmarks.io import append_csv_row, atomic_write_json, read_json, versions
+    from puma560.benchmarks.io import append_csv_row, atomic_write_json, read_json, versions
 
     results_path = out / _RESULTS_NAME
     config_path = out / _CONFIG_NAME
@@ -975,7 +976,7 @@ def _run_sweep_locked(policies: list[str], n: int, *, out: Path, distribution: d
     prev.append({"started": started, "policies": policies, "n": n, **{k: v for k, v in summary.items() if k != "out"}})
     atomic_write_json(runs_path, prev)
     if report:
-        from benchmarks.sweep_report import write_report
+        from puma560.benchmarks.sweep_report import write_report
 
         kw = {} if success_rmse is None else {"success_rmse": success_rmse}
         summary["report"] = str(write_report(out, **kw))

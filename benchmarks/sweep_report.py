@@ -165,7 +165,7 @@ def _figures(rows: Sequence[Mapping[str, Any]], policies: Sequence[str], duratio
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from benchmarks.io import atomic_savefig
+    from puma560.benchmarks.io import atomic_savefig
 
     paths = []
     by_policy = {p: [r["rmse_mean"] for r in rows if r["policy"] == p and _finished(r)] for p in policies}
@@ -249,8 +249,8 @@ def write_report(out: str | os.PathLike, *, success_rmse: float = SUCCESS_RMSE, 
     Path
         The summary's path.
     """
-    from benchmarks.io import atomic_write_text, read_json
-    from benchmarks.sweep import ENV_ID, read_results
+    from puma560.benchmarks.io import atomic_write_text, read_json
+    from puma560.benchmarks.sweep import ENV_ID, read_results
 
     if isinstance(success_rmse, bool) or not isinstance(success_rmse, (int, float)) or not success_rmse > 0:
         raise ValueError(f"success_rmse must be a positive RMSE in rad, got {success_rmse!r}")

@@ -70,7 +70,7 @@ DIVERGED_PENALTY = 10.0
 
 
 def _paper_values(name: str) -> dict[str, float]:
-    import controllers
+    from puma560 import controllers
 
     cls = controllers.controller_class(name)
     out = {}
@@ -122,7 +122,7 @@ def local_candidates(name: str, centre: dict[str, float], count: int, seed: int)
 
 def training_scenarios(n: int, seed: int, duration: float) -> list[dict[str, Any]]:
     """``n`` scenarios from the default :class:`envs.ScenarioSampler`, seeded from ``seed``."""
-    import envs
+    from puma560 import envs
 
     sampler = envs.ScenarioSampler()
     return [sampler.sample(np.random.default_rng([seed, i]), duration=duration, active_joints=3) for i in range(n)]
@@ -133,10 +133,10 @@ def _score(task: tuple[str, dict[str, float], dict[str, Any], float, int]) -> fl
     name, params, scenario, duration, seed = task
     import gymnasium as gym
 
-    import controllers
-    import envs  # noqa: F401
-    from benchmarks.evaluate import evaluate
-    from benchmarks.metrics import episode_metrics
+    from puma560 import controllers
+    from puma560 import envs  # noqa: F401
+    from puma560.benchmarks.evaluate import evaluate
+    from puma560.benchmarks.metrics import episode_metrics
 
     env = gym.make("Puma560-v0", duration=duration, faults=scenario["faults"],
                    disturbances=scenario["disturbances"])
@@ -157,8 +157,8 @@ def _score(task: tuple[str, dict[str, float], dict[str, Any], float, int]) -> fl
 def tune(names: list[str], *, trials: int = 18, n_scenarios: int = 4, duration: float = 10.0, seed: int = 0,
          workers: int = 2, progress: bool = True) -> dict[str, Any]:
     """Run the search; returns ``{name: best params, "_meta": {...}}``."""
-    import controllers
-    from benchmarks.io import versions
+    from puma560 import controllers
+    from puma560.benchmarks.io import versions
 
     for name in names:
         controllers.controller_class(name)  # ValueError listing the names
@@ -267,8 +267,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    import controllers
-    from benchmarks.io import atomic_write_json, check_out_file, output_lock
+    from puma560 import controllers
+    from puma560.benchmarks.io import atomic_write_json, check_out_file, output_lock
 
     out = check_out_file(args.out or controllers.TUNED_PARAMS_PATH)  # first: before any episode runs
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]

@@ -36,7 +36,7 @@ real-time clip: the env renders every ``render_every``-th step (20 at the defaul
 
 Example
 -------
->>> from benchmarks.video import render_video
+>>> from puma560.benchmarks.video import render_video
 >>> render_video(["ctc", "afismc_do"], duration=1.0, out="/tmp/demo.mp4", progress=False)  # doctest: +SKIP
 PosixPath('/tmp/demo.mp4')
 """
@@ -230,17 +230,17 @@ def _policy_items(policies: Any) -> list[tuple[str, Any]]:
 
 def _build_policy(spec: Any, env: Any) -> Any:
     if isinstance(spec, dict):  # a policy spec with its options (render_video's params / policy_kwargs)
-        from benchmarks.policies import load_policy
+        from puma560.benchmarks.policies import load_policy
 
         return load_policy(spec["policy"], env, params=spec["params"], policy_kwargs=spec["policy_kwargs"])
     if not isinstance(spec, str):
         return spec
     try:
-        from benchmarks.policies import load_policy
+        from puma560.benchmarks.policies import load_policy
     except ModuleNotFoundError as exc:  # pragma: no cover - older checkouts
-        if exc.name != "benchmarks.policies":
+        if exc.name != "puma560.benchmarks.policies":
             raise
-        import controllers
+        from puma560 import controllers
 
         return controllers.make_controller(spec, env)
     return load_policy(spec, env)
@@ -359,7 +359,7 @@ def _simulate_named(env_id: str, env_kwargs: dict, duration: float, label: str, 
     import gymnasium as gym
     from tqdm import tqdm
 
-    import envs  # noqa: F401 - registers the ids
+    from puma560 import envs  # noqa: F401 - registers the ids
 
     env = gym.make(env_id, duration=float(duration), disable_env_checker=True, **env_kwargs)
     try:
@@ -417,7 +417,7 @@ class TileRenderer:
                  quality: str = "fast", ghost: bool = False):
         import mujoco
 
-        from envs.puma560_env import make_renderer
+        from puma560.envs.puma560_env import make_renderer
 
         if quality not in QUALITIES:
             raise ValueError(f"quality must be one of {sorted(QUALITIES)}, found {quality!r}")
@@ -675,7 +675,7 @@ def render_video(
     """
     items = _policy_items(policies)
     if params != "paper" or policy_kwargs:
-        from benchmarks.policies import kwargs_for
+        from puma560.benchmarks.policies import kwargs_for
 
         names = [spec for _, spec in items if isinstance(spec, str)]
         items = [(label, {"policy": spec, "params": params,
@@ -711,7 +711,7 @@ def render_video(
     from PIL import Image, ImageDraw
     from tqdm import tqdm
 
-    import envs  # noqa: F401 - registers the ids
+    from puma560 import envs  # noqa: F401 - registers the ids
 
     from .io import atomic_path, atomic_write_json, versions
 

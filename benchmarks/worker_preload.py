@@ -7,6 +7,6 @@ call (about 0.2 s) and the nominal model's regressor is fitted at the first cont
 built.  Doing both here, in the fork server, gives every forked worker them for free.
 """
 
-from controllers.compiled import warm_up
+from puma560.controllers.compiled import warm_up
 
 warm_up()

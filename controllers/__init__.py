@@ -20,7 +20,7 @@ name           law                                          module
 
 Example
 -------
->>> import controllers
+>>> from puma560 import controllers
 >>> c = controllers.make_controller("ctc", None, active_joints=3, control_dt=1e-3)
 >>> c.predict([0.0] * 15)[0].shape
 (3,)

@@ -50,7 +50,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from envs.puma560_env import split_observation  # re-exported: one definition of the layout
+from puma560.envs.puma560_env import split_observation  # re-exported: one definition of the layout
 
 __all__ = ["ANTI_WINDUP", "Controller", "ParamSpec", "check_action_limits", "split_observation"]
 

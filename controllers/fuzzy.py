@@ -100,7 +100,7 @@ def input_scaling(reading: str, n: int) -> tuple[np.ndarray, np.ndarray]:
     offset = np.zeros((n, N_INPUTS))
     gain = np.ones((n, N_INPUTS))
     if reading == "normalised":
-        from envs.puma560_env import PUMA_TORQUE_LIMITS
+        from puma560.envs.puma560_env import PUMA_TORQUE_LIMITS
 
         top = float(CENTRES[-1])
         offset[:, 0] = Q_CENTRES[:n]

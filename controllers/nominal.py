@@ -90,7 +90,7 @@ class NominalModel:
     MUJOCO_BATCH_MAX = 2
 
     def __init__(self, active_joints: int = 3, *, payload_kg: float = 0.0, inertia_scale: float = 1.0):
-        from envs.model import load_model, model_xml
+        from puma560.envs.model import load_model, model_xml
 
         payload_kg = float(payload_kg)
         inertia_scale = float(inertia_scale)

@@ -6,7 +6,7 @@
 * ``Puma560Fault-v0``: the same plus the faults (71).
 
 Example:
-    >>> import gymnasium as gym, envs
+    >>> import gymnasium as gym; from puma560 import envs
     >>> env = gym.make("Puma560Fault-v0")
     >>> obs, info = env.reset(seed=0)
     >>> obs.shape
@@ -72,5 +72,5 @@ for _id, _kwargs in ENV_IDS.items():
         # check_env passes on it (tests/envs/test_env.py); the two pass-through wrappers
         # cost about 0.5 us per step, a sixth of a bare mj_step here.  gym.make(...,
         # disable_env_checker=False) still adds the checker.
-        register(id=_id, entry_point="envs.puma560_env:Puma560Env", kwargs=dict(_kwargs),
+        register(id=_id, entry_point="puma560.envs.puma560_env:Puma560Env", kwargs=dict(_kwargs),
                  order_enforce=False, disable_env_checker=True)

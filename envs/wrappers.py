@@ -43,7 +43,7 @@ class FaultWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     their state is in the env's ``info["fault_active"]`` / ``info["fault_profile"]``.
 
     Example:
-        >>> import gymnasium as gym, envs
+        >>> import gymnasium as gym; from puma560 import envs
         >>> env = FaultWrapper(gym.make("Puma560-v0", duration=0.01),
         ...                    faults=[{"type": "stuck", "joint": 2, "onset": 0.0}])
         >>> obs, info = env.reset(seed=0)
@@ -64,7 +64,7 @@ class DisturbanceWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Adds torque disturbances or payload changes (specs or Disturbance objects).
 
     Example:
-        >>> import gymnasium as gym, envs
+        >>> import gymnasium as gym; from puma560 import envs
         >>> env = DisturbanceWrapper(gym.make("Puma560-v0", duration=0.01, disturbances=None),
         ...                          disturbances=[{"type": "constant", "joint": 1, "value": 5.0}])
         >>> obs, info = env.reset(seed=0)
@@ -91,7 +91,7 @@ class RandomScenarioWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     already applies (69).  ``info["scenario"]`` at reset holds the applied drawn specs, so any episode can be re-run with ``gym.make(..., faults=...)``.
 
     Example:
-        >>> import gymnasium as gym, envs
+        >>> import gymnasium as gym; from puma560 import envs
         >>> env = RandomScenarioWrapper(gym.make("Puma560-v0", duration=1.0))
         >>> obs, info = env.reset(seed=3)
         >>> sorted(info["scenario"])

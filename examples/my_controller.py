@@ -35,8 +35,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-import controllers
-from controllers.base import Controller, ParamSpec
+from puma560 import controllers
+from puma560.controllers.base import Controller, ParamSpec
 
 __all__ = ["PDPlus", "make"]
 

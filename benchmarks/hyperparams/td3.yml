@@ -19,10 +19,10 @@ Puma560Fault-v0: &puma
   checkpoint_freq: 15000
   env_kwargs: {duration: 20.0}
   env_wrapper:
-    - envs.RandomScenarioWrapper:
+    - puma560.envs.RandomScenarioWrapper:
         distribution:
           fault_type_probs: {gain: 0.4, bias: 0.2, stuck: 0.1, intermittent: 0.15, paper_phi1: 0.15}
-    - benchmarks.rl.envs.RLControlWrapper:
+    - puma560.benchmarks.rl.envs.RLControlWrapper:
         hold_steps: 10
         action_scale: [100.0, 300.0, 100.0]
         error_scale: 0.05
@@ -31,7 +31,7 @@ Puma560Fault-v0: &puma
         action_rate_penalty: 0.5      # discourages bang-bang torques
   residual_overrides:
     env_wrapper:
-      - benchmarks.rl.envs.RLControlWrapper:
+      - puma560.benchmarks.rl.envs.RLControlWrapper:
           action_scale: [50.0, 300.0, 50.0]
           error_scale: 0.01
           action_penalty: 0.05

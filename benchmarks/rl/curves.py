@@ -34,7 +34,7 @@ def plot_training_curves(policy_jsons: Sequence[str | Path], out: str | Path) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from benchmarks.io import atomic_savefig
+    from puma560.benchmarks.io import atomic_savefig
 
     metas = [json.loads(Path(p).read_text()) for p in policy_jsons]
     if not metas:

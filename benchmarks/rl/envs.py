@@ -62,7 +62,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs import RandomScenarioWrapper, ScenarioSampler
+from puma560.envs import RandomScenarioWrapper, ScenarioSampler
 
 __all__ = [
     "ControlCore",
@@ -144,7 +144,7 @@ class ControlCore:
         self.base_params = base_params
         self.base = None
         if residual_base is not None:
-            import controllers
+            from puma560 import controllers
 
             if residual_base not in controllers.available():
                 raise ValueError(f"residual_base must be one of {controllers.available()} or None, got {residual_base!r}")
@@ -236,7 +236,7 @@ class RLControlWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         :class:`ControlCore` arguments (``hold_steps``, ``residual_base``, ...).
 
     Example:
-        >>> import gymnasium as gym, envs
+        >>> import gymnasium as gym; from puma560 import envs
         >>> env = RLControlWrapper(gym.make("Puma560-v0", duration=0.1), residual_base="pid")
         >>> obs, info = env.reset(seed=0)
         >>> obs.shape, env.action_space.shape
@@ -326,7 +326,7 @@ def make_training_env(env_id: str, *, env_kwargs: Mapping[str, Any] | None = Non
     (faults inside the episode, random disturbances, the paper's load with the
     sampler's ``paper_load_prob``), and :class:`RLControlWrapper` on top.
     """
-    import envs  # noqa: F401 - registers the ids
+    from puma560 import envs  # noqa: F401 - registers the ids
 
     kwargs = dict(env_kwargs or {})
     for key in ("faults", "disturbances"):

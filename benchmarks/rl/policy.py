@@ -153,7 +153,7 @@ def read_metadata(zip_path: Path) -> dict[str, Any]:
     json_path = zip_path.with_suffix(".json")
     if not json_path.is_file():
         raise ValueError(f"policy {zip_path} has no metadata {json_path.name} beside it; refusing to load it")
-    from benchmarks.io import read_json
+    from puma560.benchmarks.io import read_json
 
     meta = read_json(json_path, "policy metadata")
     try:

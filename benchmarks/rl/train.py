@@ -55,7 +55,7 @@ HYPERPARAMS_DIR = Path(__file__).resolve().parents[1] / "hyperparams"
 EVAL_ENV_IDS = ("Puma560-v0", "Puma560Fault-v0")
 _NON_ALGO_KEYS = {"n_timesteps", "policy", "env_kwargs", "env_wrapper", "normalize", "noise_type", "noise_std",
                   "residual_overrides", "zero_init_actor", "eval_freq", "checkpoint_freq"}
-_WRAPPERS = {"envs.RandomScenarioWrapper": "scenario", "benchmarks.rl.envs.RLControlWrapper": "control"}
+_WRAPPERS = {"puma560.envs.RandomScenarioWrapper": "scenario", "puma560.benchmarks.rl.envs.RLControlWrapper": "control"}
 
 __all__ = ["HELP", "add_arguments", "main", "train", "load_hyperparams", "algo_class",
            "evaluate_paper_scenarios", "rollout_rmse", "refresh_evaluation"]
@@ -167,8 +167,8 @@ def rollout_rmse(policy: Any, env_id: str, *, duration: float = 40.0, seed: int 
     Returns ``{"rmse": per-joint RMSE (rad), "mean_rmse", "diverged", "steps"}``; a
     diverged run's RMSE covers the steps before the divergence.
     """
-    from benchmarks.evaluate import evaluate
-    from benchmarks.metrics import episode_metrics
+    from puma560.benchmarks.evaluate import evaluate
+    from puma560.benchmarks.metrics import episode_metrics
 
     m = episode_metrics(evaluate(policy, env_id, env_kwargs={}, duration=duration, seed=seed, record=False))
     return {"rmse": m["rmse"], "mean_rmse": float(m["rmse_mean"]), "diverged": m["diverged"], "steps": m["steps"]}
@@ -268,9 +268,9 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    import controllers
-    import envs
-    from benchmarks.io import atomic_path, atomic_write_json, versions
+    from puma560 import controllers
+    from puma560 import envs
+    from puma560.benchmarks.io import atomic_path, atomic_write_json, versions
 
     from .envs import CORE_DEFAULTS, make_training_env
     from .policy import RLPolicy, sha256_file, validate_metadata
@@ -300,8 +300,8 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
                        else int(checkpoint_freq))
 
     wrappers = _wrapper_map(hp.get("env_wrapper", []))
-    distribution = wrappers.get("envs.RandomScenarioWrapper", {}).get("distribution", {})
-    control = dict(wrappers.get("benchmarks.rl.envs.RLControlWrapper", {}))
+    distribution = wrappers.get("puma560.envs.RandomScenarioWrapper", {}).get("distribution", {})
+    control = dict(wrappers.get("puma560.benchmarks.rl.envs.RLControlWrapper", {}))
     control["residual_base"] = residual
     if residual is None:
         control.pop("base_params", None)
@@ -420,7 +420,7 @@ def refresh_evaluation(zip_path: str | Path, *, duration: float = 40.0) -> dict[
 
     For packages written before the final evaluation was taken after the last gradient step.
     """
-    from benchmarks.io import atomic_write_json
+    from puma560.benchmarks.io import atomic_write_json
 
     from .policy import load_rl_policy, read_metadata, resolve_policy_path, validate_metadata
 
@@ -479,7 +479,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hyperparams", default=None, help="YAML file (default benchmarks/hyperparams/ALGO.yml)")
     parser.add_argument("--max-wall", type=float, default=None, metavar="S",
                         help="stop training after S seconds of wall time (ships what was trained, recorded in the json)")
-    from benchmarks.cli import add_progress_argument
+    from puma560.benchmarks.cli import add_progress_argument
 
     add_progress_argument(parser, default=True)
     parser.add_argument("--no-progress-bar", dest="progress", action="store_false", help=argparse.SUPPRESS)  # deprecated

@@ -18,10 +18,10 @@ import pytest
 
 ca = pytest.importorskip("casadi")
 
-from benchmarks import bound as B  # noqa: E402
-from benchmarks.cli import main as cli_main  # noqa: E402
-from benchmarks.evaluate import make_env  # noqa: E402
-from envs.model import load_model  # noqa: E402
+from puma560.benchmarks import bound as B  # noqa: E402
+from puma560.benchmarks.cli import main as cli_main  # noqa: E402
+from puma560.benchmarks.evaluate import make_env  # noqa: E402
+from puma560.envs.model import load_model  # noqa: E402
 
 BOUNDS = Path(__file__).resolve().parents[2] / "benchmarks" / "bounds"
 TABLE_I = ["ctc", "pid", "nftsmc", "afismc_do", "ismc", "fismc", "fismc_do", "pid_joint"]
@@ -214,7 +214,7 @@ def test_committed_bound_is_below_every_table_i_controller():
     the mean-square error in the same scenario, each controller run live now (their anti-windup may
     change: nothing of theirs is hard-coded here).  The committed trajectory is admissible: its
     multiple-shooting defect is below 1e-4 (rad, rad/s), whatever IPOPT's final status."""
-    from benchmarks.run import run_one
+    from puma560.benchmarks.run import run_one
 
     b = _committed("puma")
     assert b["env"] == "Puma560Fault-v0" and b["env_kwargs"] == {"action_limits": "puma"} and b["duration"] == 40.0

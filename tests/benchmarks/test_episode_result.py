@@ -13,10 +13,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import controllers
-import envs  # noqa: F401 - registers the ids
-from benchmarks.cli import main as cli_main
-from benchmarks.evaluate import EpisodeResult, evaluate
+from puma560 import controllers
+from puma560 import envs  # noqa: F401 - registers the ids
+from puma560.benchmarks.cli import main as cli_main
+from puma560.benchmarks.evaluate import EpisodeResult, evaluate
 
 
 @functools.lru_cache(maxsize=1)

@@ -1,15 +1,15 @@
-"""benchmarks.evaluate: the step loop, its records, determinism and the true lumped disturbance."""
+"""puma560.benchmarks.evaluate: the step loop, its records, determinism and the true lumped disturbance."""
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
 
-import controllers
-import envs  # noqa: F401
-from benchmarks.evaluate import evaluate, make_env
-from benchmarks.paper import lumped_disturbance
-from benchmarks.policies import available_policies, load_policy
+from puma560 import controllers
+from puma560 import envs  # noqa: F401
+from puma560.benchmarks.evaluate import evaluate, make_env
+from puma560.benchmarks.paper import lumped_disturbance
+from puma560.benchmarks.policies import available_policies, load_policy
 
 FAULT = [{"type": "gain", "joint": 2, "value": 0.5, "onset": 0.1}, {"type": "bias", "joint": 1, "value": 2.0, "onset": 0.15}]
 
@@ -78,7 +78,7 @@ def test_lumped_disturbance_against_the_euler_step():
     env = gym.make("Puma560-v0", duration=0.1, faults=FAULT)
     res = evaluate(controllers.make_controller("ctc", env), env, seed=0)
     lumped = lumped_disturbance(res)
-    from controllers.nominal import NominalModel
+    from puma560.controllers.nominal import NominalModel
 
     nom = NominalModel(3)
     ref = np.empty_like(lumped)

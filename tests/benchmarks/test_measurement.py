@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from benchmarks import measurement, paper
+from puma560.benchmarks import measurement, paper
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,7 @@ def test_survival_criterion():
 
 
 def test_paper_cli_can_skip_the_section(tmp_path):
-    from benchmarks.cli import main as cli_main
+    from puma560.benchmarks.cli import main as cli_main
 
     assert cli_main(["paper", "--out", str(tmp_path), "--policies", "ctc", "--params", "paper", "--duration", "0.05",
                      "--no-figures", "--no-progress", "--no-measurement"]) == 0

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks import mechanism as mech
+from puma560.benchmarks import mechanism as mech
 
 TABLE_I = mech._params("paper")
 
@@ -64,7 +64,7 @@ def test_linear_model_matches_the_discrete_closed_loop_jacobian():
     # model, J ≈ I + A dt to O(dt).
     import mujoco
 
-    from envs.model import load_model
+    from puma560.envs.model import load_model
 
     g, t, dt, n = 0.15, 3.0, 1e-3, 3
     p = TABLE_I
@@ -118,9 +118,9 @@ def test_pi_identity_on_a_closed_loop_run():
 
 def test_pi_identity_check_detects_a_wrong_observer():
     # the check must fail on data that does not obey (PI): scale Δ̂ by 1 %.
-    from benchmarks.evaluate import evaluate, make_env
+    from puma560.benchmarks.evaluate import evaluate, make_env
 
-    import controllers
+    from puma560 import controllers
 
     env = make_env("Puma560-v0", {"faults": [{"type": "gain", "joint": 2, "value": 0.15, "onset": 0.2}]}, duration=0.6)
     pol = controllers.make_controller("afismc_do", env, params="paper")
@@ -255,7 +255,7 @@ def test_torque_budget_against_gravity_at_rest():
     # independent reference: (70) gives q_d(0) = 0 and q̇_d(0) = [0, −π/5, 0]; the peak over a
     # short window must be at least the gravity torque of joint 2 at q_d(0) (toolbox-style
     # G(q) from the nominal model, q̇_d small) and scale as 1/g for the command.
-    from controllers.nominal import NominalModel
+    from puma560.controllers.nominal import NominalModel
 
     tb = mech.torque_budget(0.15, t_from=0.0, t_to=0.05)
     lm = mech._LoopModel()

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks.evaluate import EpisodeResult
-from benchmarks.metrics import (
+from puma560.benchmarks.evaluate import EpisodeResult
+from puma560.benchmarks.metrics import (
     chattering,
     detect_fault_onsets,
     episode_metrics,

@@ -7,8 +7,8 @@ import re
 import numpy as np
 import pytest
 
-from benchmarks import paper, report
-from benchmarks.cli import main as cli_main
+from puma560.benchmarks import paper, report
+from puma560.benchmarks.cli import main as cli_main
 
 POLICIES = ["ctc", "pid", "nftsmc", "afismc_do", "ismc", "fismc", "fismc_do"]
 ROW_KEYS = {"scenario", "env_id", "policy", "params", "seed", "duration_s", "rmse", "rmse_mean", "max_abs_error",
@@ -125,7 +125,8 @@ def test_claim_criteria_on_the_papers_own_numbers():
 
 
 def test_interrupted_run_leaves_no_partial_files(tmp_path, monkeypatch):
-    import benchmarks.figures
+    import puma560.benchmarks.figures
+    from puma560 import benchmarks
 
     def boom(*a, **k):
         raise KeyboardInterrupt
@@ -160,7 +161,7 @@ def test_cli_bad_input(tmp_path, capsys):
 
 
 def test_tuned_set_runs_beside_paper(tmp_path, monkeypatch):
-    import controllers
+    from puma560 import controllers
 
     tuned = tmp_path / "tuned_params.json"
     tuned.write_text(json.dumps({"ctc": {"Kp": 400.0, "Kd": 40.0}}))
@@ -183,10 +184,10 @@ def test_fls_share_section_is_run_and_rendered(tmp_path, monkeypatch):
     import types
 
     calls = []
-    fake = types.ModuleType("benchmarks.fls_share")
+    fake = types.ModuleType("puma560.benchmarks.fls_share")
     fake.run_fls_share = lambda **kw: calls.append(kw) or {"meta": kw, "rows": [{"x": 1.5}]}
     fake.render_fls_share = lambda data: ["## FLS share (stand-in)", "", f"rows {len(data['rows'])}"]
-    monkeypatch.setitem(sys.modules, "benchmarks.fls_share", fake)
+    monkeypatch.setitem(sys.modules, "puma560.benchmarks.fls_share", fake)
     paper.run_paper(tmp_path, duration=0.05, policies=["ctc"], params_sets=["paper"], workers=1, progress=False,
                     figures=False, actuator_modes=["puma"])
     assert calls == [{"duration": 0.05, "seed": 0, "workers": 1, "progress": False}]

@@ -8,17 +8,17 @@ from __future__ import annotations
 import csv
 import json
 
-import envs  # noqa: F401 - first: registers the ids and sets MUJOCO_GL=egl
+from puma560 import envs  # noqa: F401 - first: registers the ids and sets MUJOCO_GL=egl
 import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
 
-import controllers
-from benchmarks import policies as P
-from benchmarks.cli import main as cli
-from benchmarks.evaluate import evaluate
-from benchmarks.metrics import episode_metrics
+from puma560 import controllers
+from puma560.benchmarks import policies as P
+from puma560.benchmarks.cli import main as cli
+from puma560.benchmarks.evaluate import evaluate
+from puma560.benchmarks.metrics import episode_metrics
 
 SPEC = "examples.my_controller:make"
 
@@ -128,7 +128,7 @@ def test_example_through_sweep_with_policy_kwargs(tmp_path):
         rows = [r for r in csv.DictReader(fh) if r["policy"] == SPEC]
     assert len(rows) == 2
     # each row is the run of make(env, Kp=3000) on that row's scenario and episode seed
-    from benchmarks.sweep import _make_env
+    from puma560.benchmarks.sweep import _make_env
     from examples.my_controller import make
 
     for r in rows:
@@ -146,7 +146,7 @@ def test_example_through_sweep_with_policy_kwargs(tmp_path):
 
 @pytest.mark.render
 def test_example_through_video(tmp_path):
-    from benchmarks.video import select_gl_backend
+    from puma560.benchmarks.video import select_gl_backend
 
     try:
         select_gl_backend()

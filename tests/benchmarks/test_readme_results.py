@@ -9,7 +9,7 @@ import shutil
 
 import pytest
 
-from benchmarks import readme_results as R
+from puma560.benchmarks import readme_results as R
 
 
 def test_readme_table_equals_the_committed_snapshot():
@@ -17,7 +17,7 @@ def test_readme_table_equals_the_committed_snapshot():
     region = R.readme_region(R.README_PATH.read_text())
     assert region == R.render_table(snap), (
         "README.md's results table differs from benchmarks/readme_results.json: regenerate both with "
-        "`python -m benchmarks.readme_results results/paper/metrics.json`, do not edit the table by hand")
+        "`python -m puma560.benchmarks.readme_results results/paper/metrics.json`, do not edit the table by hand")
 
 
 def _rows():
@@ -67,7 +67,7 @@ def test_update_rewrites_readme_and_snapshot(tmp_path):
 
 
 def test_paper_writes_the_table_of_its_rows(tmp_path):
-    from benchmarks import paper
+    from puma560.benchmarks import paper
 
     out = tmp_path / "p"
     res = paper.run_paper(out, duration=0.05, policies=["ctc", "ismc"], params_sets=["paper"], workers=1,

@@ -33,9 +33,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from benchmarks import io, sweep, sweep_report
-from benchmarks.cli import main as cli_main
-from benchmarks.sweep import DETERMINISTIC_COLUMNS, ResultsRepairWarning, read_results, run_sweep
+from puma560.benchmarks import io, sweep, sweep_report
+from puma560.benchmarks.cli import main as cli_main
+from puma560.benchmarks.sweep import DETERMINISTIC_COLUMNS, ResultsRepairWarning, read_results, run_sweep
 
 ROOT = Path(sweep.__file__).resolve().parent.parent
 POLICIES = ["pid", "ctc"]
@@ -302,7 +302,7 @@ def test_a_policy_that_emits_nan_is_recorded_in_its_row(tmp_path, small_sweep, m
 
 
 def _sweep_cmd(out, *, n, seed=0, duration=0.05):
-    return [sys.executable, "-m", "benchmarks.cli", "sweep", "--policies", "pid", "--n", str(n), "--duration",
+    return [sys.executable, "-m", "puma560.benchmarks.cli", "sweep", "--policies", "pid", "--n", str(n), "--duration",
             str(duration), "--workers", "1", "--seed", str(seed), "--out", str(out), "--no-progress"]
 
 
@@ -431,7 +431,8 @@ def test_sweep_out_onto_a_file_or_under_one(tmp_path, capsys):
 def test_run_errors_before_the_episode(tmp_path, capsys, monkeypatch):
     """Issue 12, 5 and 7: `puma560 run --seed -5`, --out onto a folder, under a file or in an
     unwritable place, and --duration against env-kwargs duration: exit 2, one line, no run."""
-    import benchmarks.evaluate
+    import puma560.benchmarks.evaluate
+    from puma560 import benchmarks
 
     def no_run(*a, **k):
         raise AssertionError("the episode ran")
@@ -473,7 +474,7 @@ def test_corrupt_json_files_are_named_before_any_task(tmp_path, capsys):
 
 def test_corrupt_policy_metadata_is_named(tmp_path):
     pytest.importorskip("stable_baselines3")
-    from benchmarks.rl.policy import read_metadata
+    from puma560.benchmarks.rl.policy import read_metadata
 
     zip_path = tmp_path / "p.zip"
     zip_path.write_bytes(b"")
@@ -488,8 +489,10 @@ def test_corrupt_policy_metadata_is_named(tmp_path):
 def test_other_commands_check_out_first(tmp_path, capsys, monkeypatch):
     """--out of sensitivity, perf and video is checked before the work (it was written, or failed,
     only after the whole run)."""
-    import benchmarks.perf
-    import benchmarks.sensitivity
+    import puma560.benchmarks.perf
+    from puma560 import benchmarks
+    import puma560.benchmarks.sensitivity
+    from puma560 import benchmarks
 
     def no_run(*a, **k):
         raise AssertionError("the work ran")

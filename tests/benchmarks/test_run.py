@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from benchmarks.cli import main as cli_main
-from benchmarks.run import run_one
+from puma560.benchmarks.cli import main as cli_main
+from puma560.benchmarks.run import run_one
 
 FIELDS = {"policy", "params", "env", "env_kwargs", "seed", "duration", "rmse", "max_abs_error", "rms_torque",
           "chattering", "diverged", "wall_s"}
@@ -73,7 +73,7 @@ def test_policy_kwargs_override_and_are_recorded(tmp_path):
     assert obj["policy_kwargs"] == {"K_o": 50} and obj["params"] == "tuned"
     # K_o replaced on top of the tuned set, the tuned lam kept
     np.testing.assert_allclose(np.diag(obj["parameters"]["K_o"]), [50.0] * 3)
-    import controllers
+    from puma560 import controllers
 
     tuned = controllers.make_controller("afismc_do", None, params="tuned", active_joints=3, control_dt=1e-3)
     np.testing.assert_allclose(obj["parameters"]["lam"], np.asarray(tuned.params["lam"]).tolist())

@@ -4,12 +4,12 @@ import json
 
 import pytest
 
-from benchmarks import sensitivity
-from benchmarks.cli import main
+from puma560.benchmarks import sensitivity
+from puma560.benchmarks.cli import main
 
 
 def test_variants_build_envs_with_the_documented_settings():
-    from benchmarks.evaluate import make_env
+    from puma560.benchmarks.evaluate import make_env
 
     env = make_env("Puma560-v0", dict(sensitivity.VARIANTS["dt_10ms"]), duration=0.1)
     assert env.unwrapped.control_dt == 0.01 and env.unwrapped.n_substeps == 10

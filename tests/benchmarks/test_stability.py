@@ -1,4 +1,4 @@
-"""benchmarks.metrics.stability: analytic signals with known answers, and the two runs of issue 13.
+"""puma560.benchmarks.metrics.stability: analytic signals with known answers, and the two runs of issue 13.
 
 The definition under test is the docstring of :func:`benchmarks.metrics.stability`.
 """
@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from benchmarks.metrics import LIMIT_CYCLE_AMPLITUDE_RAD, episode_metrics, stability
+from puma560.benchmarks.metrics import LIMIT_CYCLE_AMPLITUDE_RAD, episode_metrics, stability
 
 DT = 1e-3
 F_REF = 0.1  # reference (70) read as cos(pi t / 5): a 10-s period (envs/reference.py)
@@ -107,7 +107,7 @@ def test_rmse_windows_by_hand():
 
 
 def test_divergence_before_any_sample_gives_nan_rmse_not_zero():
-    from benchmarks.evaluate import EpisodeResult
+    from puma560.benchmarks.evaluate import EpisodeResult
 
     n = 3
     z = np.zeros((1, n))
@@ -119,7 +119,7 @@ def test_divergence_before_any_sample_gives_nan_rmse_not_zero():
     m = episode_metrics(res)
     assert math.isnan(m["rmse_mean"]) and all(math.isnan(x) for x in m["rmse"])
     assert m["stable"] is False and m["stability_reasons"] == ["diverged"]
-    from benchmarks.io import to_jsonable
+    from puma560.benchmarks.io import to_jsonable
 
     assert to_jsonable(m)["rmse_mean"] is None  # null in JSON, never 0
 
@@ -127,7 +127,7 @@ def test_divergence_before_any_sample_gives_nan_rmse_not_zero():
 @pytest.mark.slow
 def test_tuned_afismc_do_under_71_is_a_limit_cycle():
     # issue 13: today's tuned gains under (71) oscillate at about 2 Hz, 0.18-0.25 rad on joint 2
-    from benchmarks.run import run_one
+    from puma560.benchmarks.run import run_one
 
     kw = {"lam": 34.507, "K1": 27.867, "K2": 8.1031, "K_o": 16.316, "mu1": 16.166, "v0": 1.0150}
     obj = run_one("afismc_do", "Puma560Fault-v0", policy_kwargs=kw, seed=0)
@@ -140,7 +140,7 @@ def test_tuned_afismc_do_under_71_is_a_limit_cycle():
 
 @pytest.mark.slow
 def test_ctc_table_i_normal_operation_is_stable():
-    from benchmarks.run import run_one
+    from puma560.benchmarks.run import run_one
 
     obj = run_one("ctc", "Puma560-v0", seed=0, duration=12.0)
     assert obj["stable"] is True and obj["limit_cycle"] is False and obj["over_rating"] is False

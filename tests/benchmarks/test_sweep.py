@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from benchmarks import sweep, sweep_report
-from benchmarks.sweep import DETERMINISTIC_COLUMNS, RESULT_COLUMNS, read_results, run_sweep
+from puma560.benchmarks import sweep, sweep_report
+from puma560.benchmarks.sweep import DETERMINISTIC_COLUMNS, RESULT_COLUMNS, read_results, run_sweep
 
 POLICIES = ["pid", "ctc"]  # the two cheapest controllers keep the sweeps short
 N = 4
@@ -41,7 +41,7 @@ def reference_sweep(tmp_path_factory):
 
 
 def test_default_yaml_mirrors_the_sampler_defaults():
-    from envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
+    from puma560.envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
 
     data = yaml.safe_load(sweep.DEFAULT_SCENARIOS_PATH.read_text())
     assert data == DEFAULT_DISTRIBUTION
@@ -58,7 +58,7 @@ def test_scenarios_reproducible_from_the_seed():
     assert sweep.make_scenarios(2, seed=3, duration=10.0, start=4) == a[4:]
     c = sweep.make_scenarios(6, seed=4, duration=10.0)
     assert [s["id"] for s in c] != [s["id"] for s in a]
-    from envs import scenario_id
+    from puma560.envs import scenario_id
 
     for s in a:
         assert s["id"] == scenario_id(s["spec"])
@@ -100,7 +100,7 @@ def test_invalid_scenario_file_is_rejected_naming_the_field(tmp_path, text, fiel
 
 
 def test_cli_rejects_a_bad_scenario_file(tmp_path, capsys):
-    from benchmarks.cli import main
+    from puma560.benchmarks.cli import main
 
     path = tmp_path / "bad.yaml"
     path.write_text("payload_prob: -0.1\n")
@@ -127,7 +127,7 @@ def _plain_episode_rmse(task):
     """Independent reference: a bare env.step / predict loop and sqrt(mean(e^2)) per joint."""
     import gymnasium as gym
 
-    import controllers
+    from puma560 import controllers
 
     spec = task["scenario"]
     env = gym.make("Puma560-v0", duration=task["duration"], faults=spec["faults"], disturbances=spec["disturbances"])
@@ -276,9 +276,9 @@ def test_rerun_command_reproduces_the_scenario(reference_sweep):
     # The same env kwargs and seed through benchmarks.evaluate give the row's RMSE.
     import gymnasium as gym
 
-    from benchmarks.evaluate import evaluate
-    from benchmarks.metrics import rmse
-    from benchmarks.policies import load_policy
+    from puma560.benchmarks.evaluate import evaluate
+    from puma560.benchmarks.metrics import rmse
+    from puma560.benchmarks.policies import load_policy
 
     env = gym.make(opts["--env"], duration=float(opts["--duration"]), **kwargs)
     res = evaluate(load_policy(opts["--policy"], env), env, seed=int(opts["--seed"]), record=False)
@@ -292,8 +292,8 @@ def test_rerun_command_reproduces_the_scenario(reference_sweep):
 
 def test_sweep_draws_sensor_faults_and_breaks_down_by_fault_class(tmp_path):
     # the shipped sensor distribution parses and mixes actuator and sensor faults
-    from envs.effects import SENSOR_FAULT_TYPES
-    from envs.scenarios import ScenarioSampler
+    from puma560.envs.effects import SENSOR_FAULT_TYPES
+    from puma560.envs.scenarios import ScenarioSampler
 
     shipped = yaml.safe_load((Path(sweep.__file__).with_name("scenarios_sensor.yaml")).read_text())
     sampler = ScenarioSampler(shipped)
@@ -323,7 +323,7 @@ def test_fault_class():
 
 
 def test_rerun_command_carries_the_policy_options():
-    from benchmarks.sweep_report import rerun_command
+    from puma560.benchmarks.sweep_report import rerun_command
 
     row = {"policy": "afismc_do", "episode_seed": 7, "duration_s": 2.0,
            "scenario": {"faults": [], "disturbances": []}}

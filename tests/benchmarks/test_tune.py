@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-import controllers
-from benchmarks import tune
+from puma560 import controllers
+from puma560.benchmarks import tune
 
 
 @pytest.mark.parametrize("name", sorted(tune.SEARCH_SPACE))
@@ -37,7 +37,7 @@ def test_training_scenarios_are_seeded_and_not_the_evaluation_scenario():
     a = tune.training_scenarios(4, seed=1, duration=15.0)
     assert a == tune.training_scenarios(4, seed=1, duration=15.0)
     assert a != tune.training_scenarios(4, seed=2, duration=15.0)
-    import envs
+    from puma560 import envs
 
     paper = envs.paper_faults()
     assert all(s["faults"] != paper for s in a)
@@ -58,7 +58,7 @@ def test_small_tune_writes_a_file_make_controller_loads(tmp_path, monkeypatch):
     assert result["ctc"] == log["candidates"][int(np.argmin(objectives))]["params"]
     assert all(math.isfinite(x) for x in objectives)
     path = tmp_path / "tuned_params.json"
-    from benchmarks.io import atomic_write_json
+    from puma560.benchmarks.io import atomic_write_json
 
     atomic_write_json(path, result)
     monkeypatch.setattr(controllers, "TUNED_PARAMS_PATH", path)

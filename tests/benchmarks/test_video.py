@@ -8,21 +8,21 @@ from __future__ import annotations
 
 import json
 
-import envs  # noqa: F401 - first: registers the ids and sets MUJOCO_GL=egl before mujoco is imported
+from puma560 import envs  # noqa: F401 - first: registers the ids and sets MUJOCO_GL=egl before mujoco is imported
 import gymnasium as gym
 import numpy as np
 import pytest
 
-from benchmarks import cli
-from benchmarks import video as V
+from puma560.benchmarks import cli
+from puma560.benchmarks import video as V
 
 CONTROL_DT = 1e-3
 
 
 def _gl_problem() -> str | None:
     """None if an offscreen renderer works in this process, else why not."""
-    from envs.model import load_model
-    from envs.puma560_env import make_renderer
+    from puma560.envs.model import load_model
+    from puma560.envs.puma560_env import make_renderer
 
     try:
         r = make_renderer(load_model(3), 16, 16)
@@ -126,7 +126,7 @@ def test_cli_bad_input_exits_2_with_message(tmp_path, capsys, argv, match):
 
 
 def test_simulate_episode_is_deterministic_and_matches_the_step_api():
-    import controllers
+    from puma560 import controllers
 
     def run():
         env = gym.make("Puma560Fault-v0", duration=0.2)
@@ -138,7 +138,7 @@ def test_simulate_episode_is_deterministic_and_matches_the_step_api():
     for field in ("t", "qpos", "q_ref", "error", "fault_profile"):
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     # the same episode stepped by hand: frame 6 is step round(6 / 30 / 1e-3) = 200
-    import controllers
+    from puma560 import controllers
 
     ctrl = controllers.make_controller("ctc", env)
     obs, _ = env.reset(seed=3)
@@ -206,7 +206,7 @@ def _read(path, width, height):
 
 
 def _ctc():
-    import controllers
+    from puma560 import controllers
 
     return controllers.make_controller("ctc", None, active_joints=3, control_dt=CONTROL_DT)
 
@@ -233,7 +233,7 @@ def test_ghost_draws_the_reference(tmp_path):
 
 
 def _model():
-    from envs.model import load_model
+    from puma560.envs.model import load_model
 
     return load_model(3)
 

@@ -14,7 +14,7 @@ import math
 import mujoco
 import numpy as np
 
-from envs.model import load_model
+from puma560.envs.model import load_model
 
 W = math.pi / 5.0
 

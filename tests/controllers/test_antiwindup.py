@@ -11,9 +11,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import controllers
-import envs  # noqa: F401  (registers the ids)
-from envs.puma560_env import GENEROUS_TORQUE_LIMITS, PUMA_TORQUE_LIMITS
+from puma560 import controllers
+from puma560 import envs  # noqa: F401  (registers the ids)
+from puma560.envs.puma560_env import GENEROUS_TORQUE_LIMITS, PUMA_TORQUE_LIMITS
 
 DT = 1e-3
 NAMES = controllers.available()
@@ -112,7 +112,7 @@ SAT_LIMITS = [97.6, 60.0, 89.4]
 
 
 def run_saturated(name, anti_windup, duration=3.0, **kw):
-    from benchmarks.evaluate import evaluate
+    from puma560.benchmarks.evaluate import evaluate
 
     env = gym.make("Puma560Fault-v0", duration=duration, faults=SAT_FAULTS, action_limits=SAT_LIMITS)
     c = controllers.make_controller(name, env, anti_windup=anti_windup, **kw)
@@ -123,7 +123,7 @@ def run_saturated(name, anti_windup, duration=3.0, **kw):
 def test_do_fed_the_applied_torque_estimates_the_true_disturbance(name):
     # Δ = ζ + Ξ of (33): the true lumped disturbance from the env's torques (friction, load,
     # fault torque on top of the clipped command), M⁻¹(...) − Ŵᵀψ (benchmarks.paper).
-    from benchmarks.paper import lumped_disturbance
+    from puma560.benchmarks.paper import lumped_disturbance
 
     res = {}
     for aw in (True, False):
@@ -146,8 +146,8 @@ def test_do_fed_the_applied_torque_estimates_the_true_disturbance(name):
 def test_sigma_dynamics_under_saturation_are_those_of_43(name):
     # With the back-calculated integral, σ̇ = Λu_s + Δ − Δ̂ whether or not u saturates:
     # σ[k+1] − σ[k] = dt (−v[k] + Δ[k] − Δ̂[k]) with u_s = −Λ⁻¹ v, to O(dt²) per step.
-    from benchmarks.paper import lumped_disturbance
-    from controllers.nominal import NominalModel
+    from puma560.benchmarks.paper import lumped_disturbance
+    from puma560.controllers.nominal import NominalModel
 
     r = run_saturated(name, True, duration=1.5)
     nom = NominalModel(3)
@@ -170,7 +170,7 @@ def test_fls_adaptation_is_conditional_under_saturation(name):
     # (60) by Euler: Ŵ[k+1] = d Ŵ[k] + Γ dt e2 ψ, d = 1 − 2γΓ dt.  On the steps where joint 2 is
     # saturated and e2·(u − sat u) < 0 the drive is dropped: Ŵ[k+1] = d Ŵ[k] exactly (leakage
     # only); elsewhere (60) is unchanged.  Checked on the numpy composition's weights.
-    from controllers.fuzzy import euler_coefficients
+    from puma560.controllers.fuzzy import euler_coefficients
 
     env = gym.make("Puma560Fault-v0", duration=1.5, faults=SAT_FAULTS, action_limits=SAT_LIMITS)
     c = controllers.make_controller(name, env, fls_input_scaling="normalised")
@@ -221,7 +221,7 @@ def test_afismc_do_does_not_diverge_under_puma_limits_in_71():
     # Under (71) after 30 s joint 2 can deliver at most 0.15 x 186.4 ≈ 28 N m while the reference
     # needs ≈ 45 N m, so tracking is impossible there; the literal law winds up (the DO's
     # e^{K_o t} loop) and diverges, the anti-windup law does not.
-    from benchmarks.evaluate import evaluate
+    from puma560.benchmarks.evaluate import evaluate
 
     out = {}
     for aw in (True, False):
@@ -240,7 +240,7 @@ def test_afismc_do_does_not_diverge_under_puma_limits_in_71():
 @pytest.mark.parametrize("name", ["ismc", "fismc", "fismc_do", "afismc_do"])
 def test_terms_of_u_sum_to_u(name, compiled):
     # u_nominal = M(α̇1 − e1 − K2 e2) + C q̇ + G, u_fls = −M Ŵᵀψ, u_do = −M Δ̂, u_switching = u_s (59), (44)
-    from controllers.nominal import NominalModel
+    from puma560.controllers.nominal import NominalModel
 
     terms = {"ismc": ("u_nominal", "u_switching"), "fismc": ("u_nominal", "u_fls", "u_switching"),
              "fismc_do": ("u_nominal", "u_fls", "u_do", "u_switching"),

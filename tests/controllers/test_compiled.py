@@ -16,8 +16,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import controllers
-import envs  # noqa: F401  (registers the ids)
+from puma560 import controllers
+from puma560 import envs  # noqa: F401  (registers the ids)
 
 ROOT = Path(__file__).resolve().parents[2]
 FAMILY = ["fismc", "fismc_do", "afismc_do"]

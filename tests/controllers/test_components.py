@@ -6,12 +6,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from controllers import fuzzy
-from controllers.filters import ButterworthLowPass, FirstOrderLowPass
-from controllers.nominal import NominalModel
-from controllers.observer import DisturbanceObserver, check_observer_gain
-from controllers.super_twisting import AdaptiveSuperTwisting
-from envs.model import load_model
+from puma560.controllers import fuzzy
+from puma560.controllers.filters import ButterworthLowPass, FirstOrderLowPass
+from puma560.controllers.nominal import NominalModel
+from puma560.controllers.observer import DisturbanceObserver, check_observer_gain
+from puma560.controllers.super_twisting import AdaptiveSuperTwisting
+from puma560.envs.model import load_model
 
 
 def test_nominal_matches_mj_forward():

@@ -13,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import controllers
-from controllers.differentiators import DifferenceLowPass, LevantDifferentiator, make_velocity_estimator
+from puma560 import controllers
+from puma560.controllers.differentiators import DifferenceLowPass, LevantDifferentiator, make_velocity_estimator
 
 
 def _run(diff: LevantDifferentiator, samples: np.ndarray, level: int = 1) -> np.ndarray:

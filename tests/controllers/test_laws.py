@@ -7,9 +7,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import controllers
-from controllers import nftsmc
-from controllers.afismc_do import AFISMCDO, AFISMCDOReference
+from puma560 import controllers
+from puma560.controllers import nftsmc
+from puma560.controllers.afismc_do import AFISMCDO, AFISMCDOReference
 
 NAMES = controllers.available()
 DT = 1e-3
@@ -37,7 +37,7 @@ def test_ctc_perfect_model_error_decays_at_designed_poles():
     import mujoco
 
     from _plant import reference
-    from envs.model import load_model
+    from puma560.envs.model import load_model
 
     dt = 1e-4
     m = load_model(3, timestep=dt, joint_limits=False)
@@ -254,7 +254,7 @@ def test_make_controller_needs_env_info():
 
 # -- closed loop on the registered envs ------------------------------------------------------
 
-envs = pytest.importorskip("envs")
+envs = pytest.importorskip("puma560.envs")
 ENV_IDS = ["Puma560-v0", "Puma560Fault-v0"]
 
 
@@ -303,7 +303,7 @@ def test_closed_loop_tracks_in_normal_operation(name):
 def test_afismc_do_batched_regressor_equals_plain():
     # A batch above NominalModel.MUJOCO_BATCH_MAX takes the trigonometric-regressor path;
     # each env of the batch must follow the plain one-env reference (MuJoCo calls).
-    from controllers.nominal import NominalModel
+    from puma560.controllers.nominal import NominalModel
 
     batch = NominalModel.MUJOCO_BATCH_MAX + 2
     c = make("afismc_do")

@@ -9,7 +9,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 SCRIPT = """
 import hashlib, numpy as np
-from controllers.nominal import NominalModel
+from puma560.controllers.nominal import NominalModel
 n = NominalModel(3)
 rng = np.random.default_rng(0)
 q, qd = rng.normal(size=(64, 3)), rng.normal(size=(64, 3))

@@ -8,7 +8,7 @@ import importlib
 import pytest
 
 
-@pytest.mark.parametrize("module", ["envs", "envs.wrappers", "envs.scenarios", "envs.effects"])
+@pytest.mark.parametrize("module", ["puma560.envs", "puma560.envs.wrappers", "puma560.envs.scenarios", "puma560.envs.effects"])
 def test_docstring_examples(module):
     mod = importlib.import_module(module)
     result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)

@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from envs.model import ARMATURE, JOINT_NAMES, load_model
+from puma560.envs.model import ARMATURE, JOINT_NAMES, load_model
 
 RTOL = 1e-6
 GRAVITY = 9.81  # m/s^2 along -z of the base frame (the JSON's "about")

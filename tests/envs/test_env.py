@@ -14,9 +14,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs
-from envs import GENEROUS_TORQUE_LIMITS, PUMA_TORQUE_LIMITS, Puma560Env, split_observation
-from envs.effects import Disturbance
+from puma560 import envs
+from puma560.envs import GENEROUS_TORQUE_LIMITS, PUMA_TORQUE_LIMITS, Puma560Env, split_observation
+from puma560.envs.effects import Disturbance
 
 ROOT = Path(__file__).resolve().parents[2]
 W = math.pi / 5.0  # (70) read as cos(pi t / 5): a 10 s period (envs/reference.py)

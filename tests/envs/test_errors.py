@@ -8,8 +8,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs
-from envs.effects import make_disturbance, make_fault
+from puma560 import envs
+from puma560.envs.effects import make_disturbance, make_fault
 
 GAIN = {"type": "gain", "joint": 2, "value": 0.15, "onset": 30.0, "rate": None}
 
@@ -106,7 +106,7 @@ def test_bad_actions(env, action, match):
 @pytest.mark.parametrize("action", [[1e308] * 3, [-1e308, 1e308, 1.7976931348623157e308], np.full(3, 1e308)])
 def test_huge_finite_actions_are_clipped(action, fast, monkeypatch):
     """Issue 12, 6: [1e308]*3 sums to inf but every value is finite: clipped to the limits, not refused."""
-    from envs.puma560_env import GENEROUS_TORQUE_LIMITS
+    from puma560.envs.puma560_env import GENEROUS_TORQUE_LIMITS
 
     monkeypatch.setattr(envs.Puma560Env, "_fast_step_enabled", fast)
     e = envs.Puma560Env(duration=0.01)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from envs.puma560_env import Puma560Env
+from puma560.envs.puma560_env import Puma560Env
 
 EVERY_FAULT = [
     {"type": "paper_phi1", "joint": 1, "onset": 0.05, "rate": 20.0},
@@ -184,7 +184,7 @@ def test_payload_added_mid_episode_is_applied_once():
 
 
 def test_inlined_effects_and_subclasses_called():
-    from envs.effects import GainFault
+    from puma560.envs.effects import GainFault
 
     calls = []
 
@@ -194,7 +194,7 @@ def test_inlined_effects_and_subclasses_called():
             super().apply(t, q, qd, tau)
 
     env = Puma560Env(faults="paper")
-    src = __import__("envs.fast_step", fromlist=["step_source"]).step_source(env)
+    src = __import__("puma560.envs.fast_step", fromlist=["step_source"]).step_source(env)
     assert ".apply(" not in src and ".torque(" not in src and "self.reference(" not in src  # all inline
     env.add_effect(LoggingGain(joint=3, value=0.5, onset=0.0))
     env.reset(seed=0)

@@ -8,10 +8,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401 - registers the ids
-from envs.effects import TOOLBOX_FRICTION, make_fault
-from envs.measurement import PUMA_ENCODER_RESOLUTION
-from envs.puma560_env import Puma560Env
+from puma560 import envs  # noqa: F401 - registers the ids
+from puma560.envs.effects import TOOLBOX_FRICTION, make_fault
+from puma560.envs.measurement import PUMA_ENCODER_RESOLUTION
+from puma560.envs.puma560_env import Puma560Env
 
 
 def _roll(env, steps=300, seed=0, scale=5.0):
@@ -178,7 +178,7 @@ def test_sensor_fault_on_velocity_channel_and_spec_round_trip():
 
 
 def test_make_controller_refuses_measured_velocity_without_a_reading():
-    import controllers
+    from puma560 import controllers
 
     env = gym.make("Puma560Fault-v0", measurement={})
     with pytest.raises(ValueError, match="measures no velocity"):

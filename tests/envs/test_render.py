@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401  (sets MUJOCO_GL=egl before mujoco is imported, registers the ids)
+from puma560 import envs  # noqa: F401  (sets MUJOCO_GL=egl before mujoco is imported, registers the ids)
 
 pytestmark = pytest.mark.render
 
@@ -97,7 +97,7 @@ def test_rgb_array_list_takes_every_kth_step(gl_backend):
 def test_human_mode_syncs_the_viewer_every_kth_step(monkeypatch):
     """The viewer (mujoco.viewer, passive) is opened at reset and synced every k-th step; a fake
     stands in for the window (no display here)."""
-    import envs.puma560_env as pe
+    import puma560.envs.puma560_env as pe
 
     class FakeViewer:
         syncs, closed = 0, False
@@ -126,7 +126,7 @@ def test_human_mode_without_a_display_says_so(monkeypatch, caplog):
 
     monkeypatch.setenv("MUJOCO_GL", "egl")
     env = gym.make("Puma560-v0", render_mode="human", duration=0.01)
-    with caplog.at_level(logging.WARNING, logger="envs.puma560_env"):
+    with caplog.at_level(logging.WARNING, logger="puma560.envs.puma560_env"):
         env.reset(seed=0)
         for _ in range(10):
             env.step(np.zeros(3))

@@ -17,9 +17,9 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-import envs
-from envs.effects import DISTURBANCE_TYPES, FAULT_TYPES
-from envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
+from puma560 import envs
+from puma560.envs.effects import DISTURBANCE_TYPES, FAULT_TYPES
+from puma560.envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
 
 SETTINGS = settings(max_examples=40, deadline=None, derandomize=True, database=None,
                     suppress_health_check=[HealthCheck.too_slow])

@@ -61,7 +61,7 @@ def test_license_and_citation():
 
 @pytest.fixture
 def restore_log_levels():
-    from benchmarks.cli import _HANDLER, LOGGERS
+    from puma560.benchmarks.cli import _HANDLER, LOGGERS
 
     before = {name: logging.getLogger(name).level for name in LOGGERS}
     yield
@@ -73,23 +73,23 @@ def restore_log_levels():
 @pytest.mark.parametrize("argv, level", [([], logging.INFO), (["-v"], logging.DEBUG), (["-q"], logging.WARNING),
                                          (["-qq"], logging.ERROR)])
 def test_cli_verbosity(argv, level, tmp_path, capsys, restore_log_levels):
-    from benchmarks.cli import main
+    from puma560.benchmarks.cli import main
 
     out = tmp_path / "r.json"
     rc = main([*argv, "run", "--policy", "ctc", "--env", "Puma560-v0", "--duration", "0.01", "--out", str(out)])
     assert rc == 0 and out.exists()
-    assert logging.getLogger("benchmarks").level == level
+    assert logging.getLogger("puma560").level == level
     err = capsys.readouterr().err
     assert ("wrote" in err) == (level <= logging.INFO)
     # after the subcommand too
     assert main(["run", *argv, "--policy", "ctc", "--env", "Puma560-v0", "--duration", "0.01", "--out", str(out)]) == 0
-    assert logging.getLogger("benchmarks").level == level
+    assert logging.getLogger("puma560").level == level
 
 
 def test_one_progress_flag_spelling():
     """Every command takes --progress / --no-progress (args.progress); train keeps its old
     --no-progress-bar as a hidden, deprecated alias."""
-    from benchmarks.cli import build_parser
+    from puma560.benchmarks.cli import build_parser
 
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 import yaml
 
-import controllers
-import envs  # noqa: F401 - registers the ids
-from benchmarks.rl import policy as rl_policy
-from benchmarks.rl.envs import ControlCore, RLControlWrapper
-from benchmarks.rl.policy import RLPolicy, load_rl_policy, resolve_policy_path, validate_metadata
-from benchmarks.rl.train import _zero_actor_output, load_hyperparams, train
+from puma560 import controllers
+from puma560 import envs  # noqa: F401 - registers the ids
+from puma560.benchmarks.rl import policy as rl_policy
+from puma560.benchmarks.rl.envs import ControlCore, RLControlWrapper
+from puma560.benchmarks.rl.policy import RLPolicy, load_rl_policy, resolve_policy_path, validate_metadata
+from puma560.benchmarks.rl.train import _zero_actor_output, load_hyperparams, train
 
 pytest.importorskip("stable_baselines3")
 
@@ -40,12 +40,12 @@ SMALL = {
         "normalize": False,
         "env_kwargs": {"duration": 1.0},
         "env_wrapper": [
-            {"envs.RandomScenarioWrapper": {"distribution": {"onset_range": [0.1, 0.5]}}},
-            {"benchmarks.rl.envs.RLControlWrapper": {"hold_steps": 4, "action_scale": [100.0, 300.0, 100.0],
+            {"puma560.envs.RandomScenarioWrapper": {"distribution": {"onset_range": [0.1, 0.5]}}},
+            {"puma560.benchmarks.rl.envs.RLControlWrapper": {"hold_steps": 4, "action_scale": [100.0, 300.0, 100.0],
                                                      "error_scale": 0.05}},
         ],
         "residual_overrides": {
-            "env_wrapper": [{"benchmarks.rl.envs.RLControlWrapper": {"action_scale": [50.0, 300.0, 50.0],
+            "env_wrapper": [{"puma560.benchmarks.rl.envs.RLControlWrapper": {"action_scale": [50.0, 300.0, 50.0],
                                                                      "error_scale": 0.01}}],
             "zero_init_actor": True,
         },
@@ -159,7 +159,7 @@ def test_metadata_schema_rejects(trained, mutate, field):
 
 @pytest.mark.parametrize("algo", ["td3", "sac"])
 def test_residual_equals_base_when_network_outputs_zero(algo):
-    from benchmarks.rl.train import algo_class
+    from puma560.benchmarks.rl.train import algo_class
 
     env = RLControlWrapper(gym.make("Puma560Fault-v0", duration=0.5), residual_base="pid",
                            action_scale=[50.0, 300.0, 50.0])
@@ -292,7 +292,7 @@ def test_shipped_hyperparams_load():
 
 
 def test_rl_policy_and_controller_through_same_evaluate(trained):
-    evaluate = pytest.importorskip("benchmarks.evaluate").evaluate
+    evaluate = pytest.importorskip("puma560.benchmarks.evaluate").evaluate
     env_pol = gym.make("Puma560Fault-v0", duration=0.2)
     pol = load_rl_policy(trained["zip"], env_pol)
     r_pol = evaluate(pol, env_pol, seed=0)
@@ -305,7 +305,7 @@ def test_rl_policy_and_controller_through_same_evaluate(trained):
 
 
 def test_training_curve_figure(trained, tmp_path):
-    from benchmarks.rl.curves import curve_table, plot_training_curves
+    from puma560.benchmarks.rl.curves import curve_table, plot_training_curves
 
     table = curve_table(trained["meta"])
     assert table["Puma560Fault-v0"][0] == [250, 500]
@@ -318,9 +318,9 @@ def test_training_curve_figure(trained, tmp_path):
 
 def test_callback_rmse_equals_benchmark_metric():
     """The training callback's RMSE is benchmarks.metrics.rmse of benchmarks.evaluate's error."""
-    evaluate = pytest.importorskip("benchmarks.evaluate").evaluate
-    from benchmarks.metrics import rmse
-    from benchmarks.rl.train import rollout_rmse
+    evaluate = pytest.importorskip("puma560.benchmarks.evaluate").evaluate
+    from puma560.benchmarks.metrics import rmse
+    from puma560.benchmarks.rl.train import rollout_rmse
 
     env = gym.make("Puma560Fault-v0", duration=0.3)
     ref = rmse(evaluate(controllers.make_controller("pid", env), env, seed=0).e)
@@ -335,7 +335,7 @@ def test_docs_do_not_drift():
     import doctest
     import inspect
 
-    import benchmarks.rl.envs as rl_envs
+    import puma560.benchmarks.rl.envs as rl_envs
 
     assert doctest.testmod(rl_envs, optionflags=doctest.ELLIPSIS).failed == 0
     sig = inspect.signature(ControlCore.__init__).parameters
@@ -345,7 +345,7 @@ def test_docs_do_not_drift():
 
 
 def test_cli_train_smoke(tmp_path, capsys):
-    from benchmarks.cli import main
+    from puma560.benchmarks.cli import main
 
     hp = tmp_path / "sac.yml"
     small = copy.deepcopy(SMALL)
@@ -383,7 +383,7 @@ def test_reward_formula():
 
 def test_metadata_evaluation_is_that_of_the_saved_zip(trained):
     """NAME.json's numbers are reproduced exactly by evaluating the shipped zip afresh."""
-    from benchmarks.rl.train import rollout_rmse
+    from puma560.benchmarks.rl.train import rollout_rmse
 
     meta = trained["meta"]
     pol = load_rl_policy(trained["zip"])
@@ -412,7 +412,7 @@ def test_training_runs_without_tensorboard_and_rich(tmp_path, monkeypatch, caplo
         sb3_utils.configure_logger(tensorboard_log=str(tmp_path / "x"))
     hp = tmp_path / "td3.yml"
     hp.write_text(yaml.safe_dump(SMALL))
-    with caplog.at_level(logging.WARNING, logger="benchmarks.rl.train"):
+    with caplog.at_level(logging.WARNING, logger="puma560.benchmarks.rl.train"):
         meta = train("td3", "Puma560Fault-v0", residual="pid", timesteps=120, seed=0, out=tmp_path / "pol",
                      log_dir=tmp_path / "log", eval_freq=0, eval_duration=0.05, checkpoint_freq=0, baselines=(),
                      hyperparams_path=hp, progress_bar=True, tensorboard=True)

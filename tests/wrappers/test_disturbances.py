@@ -15,8 +15,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from envs import DisturbanceWrapper, load_model
-from envs.effects import RandomTorque
+from puma560.envs import DisturbanceWrapper, load_model
+from puma560.envs.effects import RandomTorque
 
 DT = 1e-3
 ACTION = np.array([5.0, 35.0, 1.0])
@@ -233,7 +233,7 @@ def test_disturbance_wrapper_equals_make_kwarg(run_env):
 
 def test_effect_specs_rebuild_the_same_effects():
     # effect_specs() must be accepted back by gym.make (the "re-run it" promise of the sweeps)
-    import envs  # noqa: F401
+    from puma560 import envs  # noqa: F401
 
     env = gym.make("Puma560Fault-v0", duration=0.01, friction="toolbox",
                    disturbances=[{"type": "paper_friction"}, {"type": "sine", "joint": 1, "amplitude": 1.0, "frequency": 1.0}])

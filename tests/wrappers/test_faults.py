@@ -16,8 +16,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from envs import FaultWrapper, time_profile
-from envs.effects import BiasFault
+from puma560.envs import FaultWrapper, time_profile
+from puma560.envs.effects import BiasFault
 
 DT = 1e-3
 ONSET = 0.0105  # between two physics steps, so "t >= onset" is not decided by rounding

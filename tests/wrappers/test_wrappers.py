@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from envs import DisturbanceWrapper, FaultWrapper, RandomScenarioWrapper, ScenarioSampler
-from envs.effects import make_disturbance, make_fault
-from envs.host import EffectHost
+from puma560.envs import DisturbanceWrapper, FaultWrapper, RandomScenarioWrapper, ScenarioSampler
+from puma560.envs.effects import make_disturbance, make_fault
+from puma560.envs.host import EffectHost
 
 E1 = 1.0 - math.exp(-1.0)  # gamma one time constant after onset, (4)
 
