@@ -18,7 +18,8 @@ Run it from the repository root (the module is found there)::
 or from Python, where ``register_controller`` also makes the name ``pd_plus`` known to
 :func:`controllers.make_controller` and every command of this process::
 
-    import gymnasium as gym, envs, controllers
+    import gymnasium as gym
+    from puma560 import controllers  # importing puma560 registers the ids
     import examples.my_controller                    # registers "pd_plus"
     env = gym.make("Puma560Fault-v0")
     policy = controllers.make_controller("pd_plus", env, Kp=4000.0)

@@ -3,7 +3,12 @@
 ::
 
     puma560 train --algo {sac,td3,ppo} --env ID [--residual BASE] [--timesteps N]
-                  [--seed S] [--out models/policies/NAME]
+                  [--seed S] [--out DIR/NAME]
+
+* Output: ``DIR/NAME.zip`` and its card ``DIR/NAME.json``, by default
+  ``results/policies/ALGO[_residual_BASE]`` relative to the current directory (never
+  inside the installed package).  Shipping a policy with the package is explicit:
+  ``--out models/policies/NAME`` in a checkout.
 
 * Hyperparameters come from ``benchmarks/hyperparams/ALGO.yml`` in rl-baselines3-zoo's
   layout: the top-level key is the env id; ``n_timesteps``, ``policy``,
@@ -49,7 +54,7 @@ from typing import Any
 
 import numpy as np
 
-HELP = "train an RL baseline (SAC/TD3/PPO, pure or residual on a controller) and ship it to models/policies/"
+HELP = "train an RL baseline (SAC/TD3/PPO, pure or residual on a controller) into results/policies/ (--out models/policies/NAME ships it)"
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parents[1] / "hyperparams"
 EVAL_ENV_IDS = ("Puma560-v0", "Puma560Fault-v0")
@@ -471,7 +476,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="base controller for a residual policy (pid, ctc, ...); default: pure policy")
     parser.add_argument("--timesteps", type=int, default=None, help="RL steps (default: the YAML's n_timesteps)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=None, help="output DIR/NAME (default models/policies/ALGO[_residual_BASE])")
+    parser.add_argument("--out", default=None, help="output DIR/NAME (default results/policies/ALGO[_residual_BASE], relative to the current "
+                             "directory: never inside the installed package; --out models/policies/NAME in a checkout "
+                             "ships it)")
     parser.add_argument("--log-dir", default=None, help="TensorBoard, checkpoints, latest/ (default runs/rl/NAME)")
     parser.add_argument("--eval-freq", type=int, default=None, help="evaluate every N RL steps (0: only at the end)")
     parser.add_argument("--eval-duration", type=float, default=40.0, help="s per evaluation episode")
@@ -486,10 +493,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from .policy import POLICY_DIR
-
     name = f"{args.algo}_residual_{args.residual}" if args.residual else f"{args.algo}_pure"
-    out = Path(args.out) if args.out else POLICY_DIR / name
+    out = Path(args.out) if args.out else Path("results") / "policies" / name
     if not (isinstance(args.eval_duration, float) and math.isfinite(args.eval_duration) and args.eval_duration > 0):
         raise ValueError(f"--eval-duration must be a positive number of seconds, got {args.eval_duration!r}")
     meta = train(args.algo, args.env, residual=args.residual, timesteps=args.timesteps, seed=args.seed, out=out,
