@@ -7,6 +7,11 @@ call (about 0.2 s) and the nominal model's regressor is fitted at the first cont
 built.  Doing both here, in the fork server, gives every forked worker them for free.
 """
 
-from puma560.controllers.compiled import warm_up
+import numpy as np
 
-warm_up()
+from puma560.controllers.afismc_do import AFISMCDO
+
+# Loads controllers.compiled.family_step (from numba's cache, or compiles it) and fits the
+# nominal regressor of the 3-joint arm, in this process.  The first call of the kernel in a
+# process costs about 0.2 s (numba loads its machine code).
+AFISMCDO(active_joints=3, control_dt=1e-3).predict(np.zeros(15))

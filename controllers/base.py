@@ -52,6 +52,8 @@ import numpy as np
 
 from puma560.envs.puma560_env import split_observation  # re-exported: one definition of the layout
 
+from ._numbers import _real_numbers
+
 __all__ = ["ANTI_WINDUP", "Controller", "ParamSpec", "check_action_limits", "split_observation"]
 
 
@@ -77,16 +79,6 @@ class ParamSpec:
 
 #: The ``anti_windup`` parameter every controller has (its scheme is named in each law's docstring).
 ANTI_WINDUP = ParamSpec(True, "bool", "anti-windup under actuator saturation (False: the literal law)")
-
-
-def _real_numbers(value: Any) -> bool:
-    """Whether ``value`` is a real number or a (nested) sequence of them: no strings, no
-    booleans (``"5"`` and ``True`` are not gains), no complex numbers."""
-    if isinstance(value, np.ndarray):
-        return value.dtype.kind in "iuf"
-    if isinstance(value, (list, tuple)):
-        return all(_real_numbers(v) for v in value)
-    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
 def _finite_array(name: str, value: Any) -> np.ndarray:

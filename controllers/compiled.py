@@ -34,7 +34,7 @@ import numpy as np
 
 from .fuzzy import CENTRES, WIDTH_SQUARED, euler_coefficients
 
-__all__ = ["family_step", "FamilyKernel", "warm_up", "STATE_SLOTS", "SIGNAL_SLOTS", "SWITCH_SIGN", "SWITCH_SUPER_TWISTING"]
+__all__ = ["family_step", "FamilyKernel", "STATE_SLOTS", "SIGNAL_SLOTS", "SWITCH_SIGN", "SWITCH_SUPER_TWISTING"]
 
 # state[b, i, slot]
 S0, INTEGRAL, Z1, Z2, UF_NEXT, P_DO, XI, K_S, RHO_S, DELTA_S, WEQ = range(11)
@@ -428,15 +428,3 @@ class FamilyKernel:
                     self.fresh, self.state, self.V, self.out)
         return self.out[:, U, :]
 
-
-def warm_up() -> None:
-    """Load :func:`family_step` (from numba's cache, or compile it) and fit the nominal
-    regressor of the 3-joint arm, in this process.
-
-    The first call of the kernel in a process costs about 0.2 s (numba loads its machine
-    code); the sweep's fork server calls this once, so that its workers, forked from it,
-    start with both loaded (:mod:`benchmarks.worker_preload`).
-    """
-    from .afismc_do import AFISMCDO
-
-    AFISMCDO(active_joints=3, control_dt=1e-3).predict(np.zeros(15))

@@ -75,7 +75,7 @@ DEFAULT_VELOCITY_OPTIONS: dict[str, dict[str, Any]] = {
 
 
 def _positive_per_joint(value: Any, name: str, n: int) -> np.ndarray:
-    from .base import _real_numbers
+    from ._numbers import _real_numbers
 
     if not _real_numbers(value):  # "5", True and complex numbers are not Lipschitz constants
         raise ValueError(f"{name} must be a positive number or {n} positive numbers, found {value!r}")

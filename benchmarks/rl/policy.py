@@ -102,6 +102,16 @@ METADATA_SCHEMA: dict[str, Any] = {
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
+
+def algo_class(name: str):
+    """The SB3 class of ``name`` (sac, td3, ppo)."""
+    import stable_baselines3 as sb3
+
+    table = {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}
+    if name not in table:
+        raise ValueError(f"algo must be one of {sorted(table)}, got {name!r}")
+    return table[name]
+
 def validate_metadata(meta: Any) -> None:
     """Raise ValueError if ``meta`` does not follow :data:`METADATA_SCHEMA`."""
     import jsonschema
@@ -291,7 +301,5 @@ def load_rl_policy(path: str | Path, env: Any = None, *, active_joints: int | No
     if abs(control_dt - meta["control_dt"]) > 1e-12:
         raise ValueError(f"control_dt mismatch: the policy was trained at {meta['control_dt']} s per env step, "
                          f"the env has {control_dt}")
-    from .train import algo_class
-
     model = algo_class(meta["algo"]).load(str(zip_path), device="cpu")
     return RLPolicy(model, meta["core"], active_joints=active_joints, control_dt=control_dt, meta=meta)

@@ -54,6 +54,8 @@ from typing import Any
 
 import numpy as np
 
+from .policy import algo_class  # the SB3 class of an algo name (policy.py loads with it too)
+
 HELP = "train an RL baseline (SAC/TD3/PPO, pure or residual on a controller) into results/policies/ (--out models/policies/NAME ships it)"
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parents[1] / "hyperparams"
@@ -105,16 +107,6 @@ def _plain_progress_callback():
             self.bar.close()
 
     return PlainProgressBar()
-
-
-def algo_class(name: str):
-    """The SB3 class of ``name`` (sac, td3, ppo)."""
-    import stable_baselines3 as sb3
-
-    table = {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}
-    if name not in table:
-        raise ValueError(f"algo must be one of {sorted(table)}, got {name!r}")
-    return table[name]
 
 
 def load_hyperparams(algo: str, env_id: str, *, residual: str | None = None,
