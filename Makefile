@@ -20,8 +20,10 @@ system-deps:
 reproduce: $(STAMP) system-deps
 	MUJOCO_GL=$${MUJOCO_GL:-egl} $(VENV)/bin/puma560 reproduce
 
+# The suite on every core (pytest-xdist; PYTEST_WORKERS=0 runs it in this process).
+PYTEST_WORKERS ?= auto
 test: $(STAMP) system-deps
-	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m pytest $(PYTEST_ARGS)
+	MUJOCO_GL=$${MUJOCO_GL:-egl} $(PY) -m pytest -n $(PYTEST_WORKERS) --durations=15 $(PYTEST_ARGS)
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
