@@ -37,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from .formatting import fmt
+
 __all__ = ["evaluate_claims", "render_report", "write_report", "fmt", "DISPLAY"]
 
 #: policy -> display name in the tables
@@ -48,18 +50,6 @@ WITHIN_FACTOR = 2.0
 NO_BIG_DIFF_REL = 0.5
 NO_BIG_DIFF_ABS_RAD = 5e-4
 CTC_DEGRADE_FACTOR = 2.0
-
-
-def fmt(x: Any, digits: int = 4) -> str:
-    """A number with ``digits`` significant digits; ``—`` for None."""
-    if x is None:
-        return "—"
-    if isinstance(x, bool):
-        return "yes" if x else "no"
-    x = float(x)
-    if not np.isfinite(x):
-        return "∞"
-    return f"{x:.{digits}g}"
 
 
 def _mode(r: dict) -> str:

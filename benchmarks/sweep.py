@@ -97,9 +97,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import csv
 import difflib
-import io
 import json
 import math
 import os
@@ -109,6 +107,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .sweep_results import (  # noqa: F401  (re-exported: the sweep's public names)
+    _JSON_COLUMNS,
+    _METRIC_COLUMNS,
+    DETERMINISTIC_COLUMNS,
+    ENV_ID,
+    N_JOINTS,
+    RESULT_COLUMNS,
+    ResultsRepairWarning,
+    read_results,
+)
 
 HELP = "Monte Carlo robustness sweep of policies over fault/disturbance scenarios (local pool or Ray)"
 
@@ -127,23 +136,7 @@ __all__ = [
     "main",
 ]
 
-#: The env every scenario runs on (friction (68) on; the faults and disturbances are the scenario's).
-ENV_ID = "Puma560-v0"
-N_JOINTS = 3
 DEFAULT_SCENARIOS_PATH = Path(__file__).resolve().with_name("scenarios_default.yaml")
-
-RESULT_COLUMNS = (
-    "scenario_index", "scenario_id", "policy", "seed", "episode_seed", "duration_s", "n_steps", "diverged",
-    "rmse_mean", *(f"rmse_{j + 1}" for j in range(N_JOINTS)), "max_abs_error", "recovery_s", "recovered",
-    "n_faults", "fault_types", "scenario", "stable", "limit_cycle", "limit_cycle_amplitude",
-    "limit_cycle_frequency_hz", "peak_torque", "saturation_fraction", "over_rating", "rmse_windows", "wall_s", "cpu_s",
-    "error",
-)
-#: Columns holding JSON (per-joint lists, the RMSE windows).
-_JSON_COLUMNS = ("limit_cycle_amplitude", "limit_cycle_frequency_hz", "peak_torque", "saturation_fraction",
-                 "rmse_windows")
-#: Columns that must be equal between backends and reruns (everything but timing).
-DETERMINISTIC_COLUMNS = tuple(c for c in RESULT_COLUMNS if c not in ("wall_s", "cpu_s"))
 
 _CONFIG_NAME = "sweep.json"
 _RESULTS_NAME = "results.csv"
@@ -205,7 +198,7 @@ def load_distribution(path: str | os.PathLike | None) -> dict[str, Any]:
     """
     import yaml
 
-    from envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
+    from puma560.envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
 
     path = DEFAULT_SCENARIOS_PATH if path is None else Path(path)
     try:
@@ -263,7 +256,7 @@ def make_scenarios(n: int, *, seed: int, duration: float, distribution: Mapping[
         ``{"index", "id", "spec", "episode_seed"}`` with ``spec = {"faults": [...],
         "disturbances": [...]}`` and ``id = envs.scenario_id(spec)``.
     """
-    from envs.scenarios import ScenarioSampler, scenario_id
+    from puma560.envs.scenarios import ScenarioSampler, scenario_id
 
     _check_int(n, "n", lo=0)
     _check_int(seed, "seed", lo=0)
@@ -292,14 +285,14 @@ def make_tasks(scenarios: Sequence[Mapping[str, Any]], policies: Sequence[str], 
 def _make_env(scenario: Mapping[str, Any], duration: float):
     import gymnasium as gym
 
-    import envs  # noqa: F401 - registers the ids
+    from puma560 import envs  # noqa: F401 - registers the ids
 
     return gym.make(ENV_ID, duration=float(duration), faults=list(scenario["faults"]),
                     disturbances=list(scenario["disturbances"]))
 
 
 def _make_policy(name: str, env, options: Mapping[str, Any] | None = None):
-    from benchmarks.policies import load_policy
+    from puma560.benchmarks.policies import load_policy
 
     options = options or {}
     return load_policy(name, env, params=options.get("params", "paper"), policy_kwargs=options.get("policy_kwargs"))
@@ -315,8 +308,8 @@ def scenario_forcing_hz(scenario: Mapping[str, Any]) -> list[float]:
     """Forced lines of a scenario beyond the reference (70) and the load (69), Hz: each sine
     disturbance's frequency, and ``k / period`` (k = 1..10) of each intermittent fault (a
     periodic on/off window)."""
-    from benchmarks.metrics import FORCED_HARMONICS
-    from envs.effects import forcing_hz
+    from puma560.benchmarks.metrics import FORCED_HARMONICS
+    from puma560.envs.effects import forcing_hz
 
     return forcing_hz(scenario, FORCED_HARMONICS)  # each type's lines (envs.effects)
 
@@ -345,8 +338,8 @@ def run_task(task: Mapping[str, Any]) -> dict[str, Any]:
     A plain module-level function of plain data, so the local pool and Ray run the
     very same code.
     """
-    from benchmarks.evaluate import evaluate
-    from benchmarks.metrics import episode_metrics
+    from puma560.benchmarks.evaluate import evaluate
+    from puma560.benchmarks.metrics import episode_metrics
 
     t0, c0 = time.perf_counter(), time.process_time()
     scenario = task["scenario"]
@@ -423,153 +416,6 @@ def _test_hook_pause(rows_written: int) -> None:
         time.sleep(0.01)
 
 
-# --------------------------------------------------------------------------- results file
-
-
-class ResultsRepairWarning(UserWarning):
-    """``results.csv`` was damaged (a cut last record) or held a repeated row; what was done is in the message."""
-
-
-#: Columns left empty in the row of a task that failed with an error (see ``error``).
-_METRIC_COLUMNS = ("n_steps", "diverged", "rmse_mean", *(f"rmse_{j + 1}" for j in range(N_JOINTS)), "max_abs_error")
-
-
-def _parse_row(row: Mapping[str, str]) -> dict[str, Any]:
-    """Types of a csv row (raises on a malformed row)."""
-    out: dict[str, Any] = dict(row)
-    failed = row["error"] != ""
-    for key in ("scenario_index", "seed", "episode_seed", "n_steps", "n_faults"):
-        out[key] = None if (failed and key == "n_steps" and row[key] == "") else int(row[key])
-    for key in ("duration_s", "rmse_mean", *(f"rmse_{j + 1}" for j in range(N_JOINTS)), "max_abs_error", "wall_s",
-                "cpu_s"):
-        # an empty metric: a failed task, or no finite sample (benchmarks.metrics gives null)
-        out[key] = None if (key in _METRIC_COLUMNS and row[key] == "") else float(row[key])
-    for key in ("diverged", "recovered", "stable", "limit_cycle", "over_rating"):
-        if row[key] not in ("True", "False", "") or (key == "diverged" and row[key] == "" and not failed):
-            raise ValueError(f"{key}={row[key]!r}")
-        out[key] = None if row[key] == "" else row[key] == "True"
-    out["recovery_s"] = None if row["recovery_s"] == "" else float(row["recovery_s"])
-    out["scenario"] = json.loads(row["scenario"])
-    for key in _JSON_COLUMNS:
-        out[key] = None if row[key] == "" else json.loads(row[key])
-    out["error"] = row["error"] or None
-    return out
-
-
-def _records(text: str):
-    """``(values, end)`` of every CSV record of ``text``, ``end`` the offset just after it
-    (a record may span several physical lines: a quoted field can hold line breaks).
-    Stops with ``(None, start)`` at a record that is not valid CSV (it runs to the end)."""
-    pos = [0]
-
-    def lines():
-        for line in io.StringIO(text, newline=""):
-            pos[0] += len(line)
-            yield line
-
-    reader = csv.reader(lines(), strict=True)
-    start = 0
-    while True:
-        try:
-            values = next(reader)
-        except StopIteration:
-            return
-        except csv.Error:
-            yield None, start
-            return
-        yield values, pos[0]
-        start = pos[0]
-
-
-def read_results(path: str | os.PathLike, *, repair: bool = False) -> list[dict[str, Any]]:
-    """Rows of a sweep's ``results.csv``, typed (see :data:`RESULT_COLUMNS`).
-
-    The file is parsed as whole CSV records (a record may span several physical lines).
-    A trailing partial record (an interruption mid-write, cut at any byte: it does not end
-    in a line break, is not valid CSV or does not parse) is dropped with a
-    :class:`ResultsRepairWarning`, however many lines it spans; a cut header counts as an
-    empty file.  A row that repeats the (scenario_index, policy) of an earlier one is
-    dropped with a warning if its deterministic columns are equal (never counted twice),
-    and refused (``ValueError``) if they differ.  With ``repair=True`` the dropped text is
-    also removed from the file (atomically), so that appending continues on a clean
-    record.  A malformed row elsewhere, or a different header, raises ``ValueError``.
-    """
-    import warnings
-
-    from benchmarks.io import atomic_write_text
-
-    path = Path(path)
-    if not path.exists() or path.stat().st_size == 0:
-        return []
-    data = path.read_bytes()
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        if exc.start < len(data) - 3:  # not a character cut at the very end
-            raise ValueError(f"{path}: not UTF-8 text at byte {exc.start} ({exc.reason}); not a results file?") from None
-        text = data[: exc.start].decode("utf-8")  # the partial character belongs to the cut last record
-    records = list(_records(text))
-    notes: list[str] = []
-    rows: list[dict[str, Any]] = []
-    spans: list[tuple[int, int]] = []  # (start, end) of every record kept, the header first
-    first: dict[tuple[int, str], tuple[int, dict]] = {}
-    header_text = ",".join(RESULT_COLUMNS)
-    start = 0
-    for k, (values, end) in enumerate(records):
-        last = k == len(records) - 1
-        if k == 0:
-            if values is not None and tuple(values) == RESULT_COLUMNS and text[:end].endswith("\n"):
-                spans.append((0, end))
-                start = end
-                continue
-            if last and not text.endswith("\n") and header_text.startswith(text.rstrip("\r")):
-                notes.append(f"dropped a cut header ({len(text)} characters)")  # nothing was written yet
-                break
-            shown = values if values is not None else text[:200]
-            raise ValueError(f"{path}: unexpected header {shown}; expected {list(RESULT_COLUMNS)} "
-                             "(a results.csv of another version?)")
-        try:
-            if values is None:
-                raise ValueError("not valid CSV")
-            if not text[:end].endswith("\n"):
-                raise ValueError("no line break at its end")
-            if len(values) != len(RESULT_COLUMNS):
-                raise ValueError(f"{len(values)} fields, expected {len(RESULT_COLUMNS)}")
-            row = _parse_row(dict(zip(RESULT_COLUMNS, values)))
-        except (ValueError, KeyError, json.JSONDecodeError) as exc:
-            if last:
-                n_lines = text[start:].count("\n") + (not text.endswith("\n"))
-                notes.append(f"dropped a partial last record ({len(text) - start} characters on {n_lines} "
-                             f"line(s): {exc}); its run is done again")
-                break
-            raise ValueError(f"{path}: record {k + 1} is malformed ({exc}); only the last record may be cut") from None
-        key = (row["scenario_index"], row["policy"])
-        if key in first:
-            j, other = first[key]
-            if any(other[c] != row[c] for c in DETERMINISTIC_COLUMNS):
-                raise ValueError(
-                    f"{path}: records {j + 1} and {k + 1} both hold scenario {key[0]}, policy {key[1]!r}, with "
-                    "different results; the folder mixes two sweeps: use another --out, or delete one of them"
-                )
-            notes.append(f"record {k + 1} repeats scenario {key[0]}, policy {key[1]!r} of record {j + 1}; "
-                         "counted once")
-        else:
-            first[key] = (k, row)
-            rows.append(row)
-            spans.append((start, end))
-        start = end
-    if notes:
-        action = "removed from the file" if repair else "ignored"
-        warnings.warn(f"{path}: " + "; ".join(notes) + f" ({action})", ResultsRepairWarning, stacklevel=2)
-        if repair:
-            kept = "".join(text[a:b] for a, b in spans)
-            if kept:
-                atomic_write_text(path, kept)
-            else:
-                path.unlink()
-    return rows
-
-
 # --------------------------------------------------------------------------- backends
 
 
@@ -636,8 +482,9 @@ def _local_context():
             ctx = mp.get_context("forkserver")
             # The fork server imports these once; every worker forks from it, already loaded
             # (worker_preload also loads the compiled controller step).
-            ctx.set_forkserver_preload(["benchmarks.sweep", "benchmarks.evaluate", "benchmarks.metrics",
-                                        "benchmarks.policies", "envs", "controllers", "benchmarks.worker_preload"])
+            ctx.set_forkserver_preload(["puma560.benchmarks.sweep", "puma560.benchmarks.evaluate", "puma560.benchmarks.metrics",
+                                        "puma560.benchmarks.policies", "puma560.envs", "puma560.controllers",
+                                        "puma560.benchmarks.worker_preload"])
             _forkserver_ours = True
             return ctx
     return mp.get_context("spawn")
@@ -829,7 +676,7 @@ def run_sweep(
     distribution and the package versions; a rerun with other values is refused) and
     ``runs.json`` (every invocation's measured throughput, read by the report).
     """
-    from benchmarks.io import check_out_dir, output_lock
+    from puma560.benchmarks.io import check_out_dir, output_lock
 
     out = check_out_dir(out)  # first: a bad --out is reported before anything else
     n = _check_int(n, "n", lo=1)
@@ -843,14 +690,14 @@ def run_sweep(
     if max_tasks is not None:
         max_tasks = _check_int(max_tasks, "max_tasks", lo=0)
     if isinstance(scenarios, Mapping):
-        from envs.scenarios import ScenarioSampler
+        from puma560.envs.scenarios import ScenarioSampler
 
         distribution = ScenarioSampler(scenarios).distribution
         scenarios_source = "mapping"
     else:
         distribution = load_distribution(scenarios)
         scenarios_source = str(scenarios) if scenarios is not None else str(DEFAULT_SCENARIOS_PATH)
-    from benchmarks.policies import kwargs_for
+    from puma560.benchmarks.policies import kwargs_for
 
     policy_options = None
     if params != "paper" or policy_kwargs:
@@ -873,7 +720,7 @@ def _run_sweep_locked(policies: list[str], n: int, *, out: Path, distribution: d
                       duration: float, seed: int, backend: str, workers: int, ray_address: str | None,
                       single_process_tasks: int, progress: bool, max_tasks: int | None, report: bool,
                       success_rmse: float | None, policy_options: dict[str, Any] | None) -> dict[str, Any]:
-    from benchmarks.io import append_csv_row, atomic_write_json, read_json, versions
+    from puma560.benchmarks.io import append_csv_row, atomic_write_json, read_json, versions
 
     results_path = out / _RESULTS_NAME
     config_path = out / _CONFIG_NAME
@@ -969,7 +816,7 @@ def _run_sweep_locked(policies: list[str], n: int, *, out: Path, distribution: d
     prev.append({"started": started, "policies": policies, "n": n, **{k: v for k, v in summary.items() if k != "out"}})
     atomic_write_json(runs_path, prev)
     if report:
-        from benchmarks.sweep_report import write_report
+        from puma560.benchmarks.sweep_report import write_report
 
         kw = {} if success_rmse is None else {"success_rmse": success_rmse}
         summary["report"] = str(write_report(out, **kw))

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from envs.effects import fault_magnitude  # each fault type's magnitude (re-exported)
+from puma560.envs.effects import fault_magnitude  # each fault type's magnitude (re-exported)
 
 __all__ = ["SUCCESS_RMSE", "cvar", "policy_stats", "fault_magnitude", "fault_class", "rerun_command", "write_report"]
 
@@ -139,7 +139,7 @@ def _figures(rows: Sequence[Mapping[str, Any]], policies: Sequence[str], duratio
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from benchmarks.io import atomic_savefig
+    from puma560.benchmarks.io import atomic_savefig
 
     paths = []
     by_policy = {p: [r["rmse_mean"] for r in rows if r["policy"] == p and _finished(r)] for p in policies}
@@ -223,8 +223,8 @@ def write_report(out: str | os.PathLike, *, success_rmse: float = SUCCESS_RMSE, 
     Path
         The summary's path.
     """
-    from benchmarks.io import atomic_write_text, read_json
-    from benchmarks.sweep import ENV_ID, read_results
+    from puma560.benchmarks.io import atomic_write_text, read_json
+    from puma560.benchmarks.sweep_results import ENV_ID, read_results
 
     if isinstance(success_rmse, bool) or not isinstance(success_rmse, (int, float)) or not success_rmse > 0:
         raise ValueError(f"success_rmse must be a positive RMSE in rad, got {success_rmse!r}")

@@ -167,7 +167,7 @@ DEFAULT_TRIALS = 150
 
 def paper_values(name: str) -> dict[str, float]:
     """The paper (Table I or default) value of each searched parameter of ``name``."""
-    import controllers
+    from puma560 import controllers
 
     cls = controllers.controller_class(name)
     if name not in SEARCH_SPACE:
@@ -178,7 +178,7 @@ def paper_values(name: str) -> dict[str, float]:
 def _is_paper_scenario(scen: dict[str, Any]) -> bool:
     """True when the scenario is one of the paper's two evaluation scenarios (Puma560-v0:
     the load (69) alone; Puma560Fault-v0: the load and the faults (71))."""
-    from envs.effects import paper_faults
+    from puma560.envs.effects import paper_faults
 
     key = lambda specs: sorted(json.dumps(s, sort_keys=True) for s in specs)  # noqa: E731
     load_only = key(scen["disturbances"]) == key([{"type": "paper_load", "scale": 1.0}])
@@ -192,7 +192,7 @@ def suite_scenarios(strata: dict[str, tuple[dict[str, Any], int | None]], seed: 
     ``ScenarioSampler(overrides).sample(default_rng([seed, j, i, attempt]))``, attempt = 0, 1, ...,
     whose faults are all on the stratum's joint (if it has one) and that is not a paper
     evaluation scenario.  The onsets (faults and payloads) lie in ``onset_s`` (s)."""
-    import envs
+    from puma560 import envs
 
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and 0 < duration <= 20.0):
         raise ValueError(f"duration must be in (0, 20] s, found {duration!r}")
@@ -225,7 +225,7 @@ def training_suite(seed: int = 0, duration: float = DEFAULT_DURATION) -> list[di
 def scenario_score(metrics: dict[str, Any], dt: float) -> dict[str, Any]:
     """``{"rmse", "unstable", "limit_cycle", "diverged", "chatter"}`` of one episode's metrics
     (:func:`benchmarks.metrics.episode_metrics`); see the module docstring."""
-    from envs.puma560_env import PUMA_TORQUE_LIMITS
+    from puma560.envs.puma560_env import PUMA_TORQUE_LIMITS
 
     diverged = bool(metrics["diverged"])
     r = float(metrics["rmse_max"])
@@ -252,7 +252,7 @@ def make_scenario_env(scen: dict[str, Any], mode: str):
     disturbances, ``scen["duration"]`` s, actuator limits ``mode``."""
     import gymnasium as gym
 
-    import envs  # noqa: F401  (registers the ids)
+    from puma560 import envs  # noqa: F401  (registers the ids)
 
     return gym.make("Puma560-v0", duration=scen["duration"], faults=scen["faults"],
                     disturbances=scen["disturbances"], action_limits=mode)
@@ -262,7 +262,7 @@ def score_scenarios(name: str, params: dict[str, Any] | str, scenarios: list[dic
                     seed: int = 0) -> list[dict[str, Any]]:
     """Run ``name`` with ``params`` on ``scenarios`` in one batched loop and score each
     (:func:`scenario_score`).  ValueError if the law rejects the parameters."""
-    import controllers
+    from puma560 import controllers
 
     from .evaluate import evaluate_batch
     from .metrics import episode_metrics
@@ -555,7 +555,7 @@ def pareto_figure(summaries: list[dict[str, Any]], path: str | os.PathLike) -> P
 
 
 def _check(names, trials, duration, sampler, workers, modes) -> None:
-    import controllers
+    from puma560 import controllers
 
     for name in names:
         controllers.controller_class(name)  # ValueError listing the names

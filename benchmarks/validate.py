@@ -118,7 +118,7 @@ def paired_verdict(a: Any, b: Any, *, resamples: int = DEFAULT_RESAMPLES, seed: 
 
 
 def _job(job: dict[str, Any]) -> list[dict[str, Any]]:
-    import controllers
+    from puma560 import controllers
 
     from .tune import score_scenarios
 
@@ -174,7 +174,7 @@ def validate(names: list[str], *, params_file: str | os.PathLike | None = None, 
              modes: tuple[str, ...] = ("generous", "puma"), resamples: int = DEFAULT_RESAMPLES,
              progress: bool = False) -> dict[str, Any]:
     """Run the held-out validation; returns the summary (module docstring)."""
-    import controllers
+    from puma560 import controllers
 
     from .io import versions
     from .tune import SET_NAMES

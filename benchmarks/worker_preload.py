@@ -9,8 +9,13 @@ its first reset and step.  Doing all of it here, in the fork server, gives every
 worker them for free.
 """
 
-from controllers.compiled import warm_up
-from envs.puma560_env import warm_up as warm_up_env
+import numpy as np
 
-warm_up()
+from puma560.controllers.afismc_do import AFISMCDO
+from puma560.envs.puma560_env import warm_up as warm_up_env
+
+# Loads controllers.compiled.family_step (from numba's cache, or compiles it) and fits the
+# nominal regressor of the 3-joint arm, in this process.  The first call of the kernel in a
+# process costs about 0.2 s (numba loads its machine code).
+AFISMCDO(active_joints=3, control_dt=1e-3).predict(np.zeros(15))
 warm_up_env()

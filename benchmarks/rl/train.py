@@ -3,7 +3,12 @@
 ::
 
     puma560 train --algo {sac,td3,ppo} --env ID [--residual BASE] [--timesteps N]
-                  [--seed S] [--out models/policies/NAME]
+                  [--seed S] [--out DIR/NAME]
+
+* Output: ``DIR/NAME.zip`` and its card ``DIR/NAME.json``, by default
+  ``results/policies/ALGO[_residual_BASE]`` relative to the current directory (never
+  inside the installed package).  Shipping a policy with the package is explicit:
+  ``--out models/policies/NAME`` in a checkout.
 
 * Hyperparameters come from ``benchmarks/hyperparams/ALGO.yml`` in rl-baselines3-zoo's
   layout: the top-level key is the env id; ``n_timesteps``, ``policy``,
@@ -49,13 +54,15 @@ from typing import Any
 
 import numpy as np
 
-HELP = "train an RL baseline (SAC/TD3/PPO, pure or residual on a controller) and ship it to models/policies/"
+from .policy import algo_class  # the SB3 class of an algo name (policy.py loads with it too)
+
+HELP = "train an RL baseline (SAC/TD3/PPO, pure or residual on a controller) into results/policies/ (--out models/policies/NAME ships it)"
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parents[1] / "hyperparams"
 EVAL_ENV_IDS = ("Puma560-v0", "Puma560Fault-v0")
 _NON_ALGO_KEYS = {"n_timesteps", "policy", "env_kwargs", "env_wrapper", "normalize", "noise_type", "noise_std",
                   "residual_overrides", "zero_init_actor", "eval_freq", "checkpoint_freq"}
-_WRAPPERS = {"envs.RandomScenarioWrapper": "scenario", "benchmarks.rl.envs.RLControlWrapper": "control"}
+_WRAPPERS = {"puma560.envs.RandomScenarioWrapper": "scenario", "puma560.benchmarks.rl.envs.RLControlWrapper": "control"}
 
 __all__ = ["HELP", "add_arguments", "main", "train", "load_hyperparams", "algo_class",
            "evaluate_paper_scenarios", "rollout_rmse", "refresh_evaluation"]
@@ -100,16 +107,6 @@ def _plain_progress_callback():
             self.bar.close()
 
     return PlainProgressBar()
-
-
-def algo_class(name: str):
-    """The SB3 class of ``name`` (sac, td3, ppo)."""
-    import stable_baselines3 as sb3
-
-    table = {"sac": sb3.SAC, "td3": sb3.TD3, "ppo": sb3.PPO}
-    if name not in table:
-        raise ValueError(f"algo must be one of {sorted(table)}, got {name!r}")
-    return table[name]
 
 
 def load_hyperparams(algo: str, env_id: str, *, residual: str | None = None,
@@ -167,8 +164,8 @@ def rollout_rmse(policy: Any, env_id: str, *, duration: float = 40.0, seed: int 
     Returns ``{"rmse": per-joint RMSE (rad), "mean_rmse", "diverged", "steps"}``; a
     diverged run's RMSE covers the steps before the divergence.
     """
-    from benchmarks.evaluate import evaluate
-    from benchmarks.metrics import episode_metrics
+    from puma560.benchmarks.evaluate import evaluate
+    from puma560.benchmarks.metrics import episode_metrics
 
     m = episode_metrics(evaluate(policy, env_id, env_kwargs={}, duration=duration, seed=seed, record=False))
     return {"rmse": m["rmse"], "mean_rmse": float(m["rmse_mean"]), "diverged": m["diverged"], "steps": m["steps"]}
@@ -268,9 +265,9 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
     from stable_baselines3.common.noise import NormalActionNoise
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    import controllers
-    import envs
-    from benchmarks.io import atomic_path, atomic_write_json, versions
+    from puma560 import controllers
+    from puma560 import envs
+    from puma560.benchmarks.io import atomic_path, atomic_write_json, versions
 
     from .envs import CORE_DEFAULTS, make_training_env
     from .policy import RLPolicy, sha256_file, validate_metadata
@@ -300,8 +297,8 @@ def train(algo: str, env_id: str, *, residual: str | None = None, timesteps: int
                        else int(checkpoint_freq))
 
     wrappers = _wrapper_map(hp.get("env_wrapper", []))
-    distribution = wrappers.get("envs.RandomScenarioWrapper", {}).get("distribution", {})
-    control = dict(wrappers.get("benchmarks.rl.envs.RLControlWrapper", {}))
+    distribution = wrappers.get("puma560.envs.RandomScenarioWrapper", {}).get("distribution", {})
+    control = dict(wrappers.get("puma560.benchmarks.rl.envs.RLControlWrapper", {}))
     control["residual_base"] = residual
     if residual is None:
         control.pop("base_params", None)
@@ -420,7 +417,7 @@ def refresh_evaluation(zip_path: str | Path, *, duration: float = 40.0) -> dict[
 
     For packages written before the final evaluation was taken after the last gradient step.
     """
-    from benchmarks.io import atomic_write_json
+    from puma560.benchmarks.io import atomic_write_json
 
     from .policy import load_rl_policy, read_metadata, resolve_policy_path, validate_metadata
 
@@ -471,7 +468,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="base controller for a residual policy (pid, ctc, ...); default: pure policy")
     parser.add_argument("--timesteps", type=int, default=None, help="RL steps (default: the YAML's n_timesteps)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=None, help="output DIR/NAME (default models/policies/ALGO[_residual_BASE])")
+    parser.add_argument("--out", default=None, help="output DIR/NAME (default results/policies/ALGO[_residual_BASE], relative to the current "
+                             "directory: never inside the installed package; --out models/policies/NAME in a checkout "
+                             "ships it)")
     parser.add_argument("--log-dir", default=None, help="TensorBoard, checkpoints, latest/ (default runs/rl/NAME)")
     parser.add_argument("--eval-freq", type=int, default=None, help="evaluate every N RL steps (0: only at the end)")
     parser.add_argument("--eval-duration", type=float, default=40.0, help="s per evaluation episode")
@@ -479,17 +478,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--hyperparams", default=None, help="YAML file (default benchmarks/hyperparams/ALGO.yml)")
     parser.add_argument("--max-wall", type=float, default=None, metavar="S",
                         help="stop training after S seconds of wall time (ships what was trained, recorded in the json)")
-    from benchmarks.cli import add_progress_argument
+    from puma560.benchmarks.cli import add_progress_argument
 
     add_progress_argument(parser, default=True)
     parser.add_argument("--no-progress-bar", dest="progress", action="store_false", help=argparse.SUPPRESS)  # deprecated
 
 
 def main(args: argparse.Namespace) -> int:
-    from .policy import POLICY_DIR
-
     name = f"{args.algo}_residual_{args.residual}" if args.residual else f"{args.algo}_pure"
-    out = Path(args.out) if args.out else POLICY_DIR / name
+    out = Path(args.out) if args.out else Path("results") / "policies" / name
     if not (isinstance(args.eval_duration, float) and math.isfinite(args.eval_duration) and args.eval_duration > 0):
         raise ValueError(f"--eval-duration must be a positive number of seconds, got {args.eval_duration!r}")
     meta = train(args.algo, args.env, residual=args.residual, timesteps=args.timesteps, seed=args.seed, out=out,

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-import controllers
-from benchmarks import tune, validate
-from benchmarks.cli import main as cli_main
+from puma560 import controllers
+from puma560.benchmarks import tune, validate
+from puma560.benchmarks.cli import main as cli_main
 
 
 # ---------------------------------------------------------------- search space
@@ -26,7 +26,7 @@ def test_search_ranges_contain_the_paper_values(name):
 def test_k_o_range_contains_the_design_rule_well_above_33():
     # benchmarks/mechanism.py, Section 5: K_o = K_o,design / g_min (Table I K_o = 5): 33.3 at
     # g = 0.15 (71), 50 at the suite's g_min = 0.1; (40) needs lambda_min(K_o) > 1/2.
-    from benchmarks.mechanism import design_rule_k_o
+    from puma560.benchmarks.mechanism import design_rule_k_o
 
     table_i = {"K_o": 5.0}
     for name in ("fismc_do", "afismc_do"):
@@ -44,7 +44,7 @@ def _faults(suite, stratum):
 
 
 def test_training_suite_has_the_required_strata_and_not_the_paper_scenarios():
-    import envs
+    from puma560 import envs
 
     suite = tune.training_suite(0)
     assert suite == tune.training_suite(0)  # seeded
@@ -202,7 +202,7 @@ def test_tuned_puma_set_is_loaded(tmp_path, monkeypatch):
     monkeypatch.setattr(controllers, "TUNED_PARAMS_PATH", path)
     make = lambda p: controllers.make_controller("ctc", None, params=p, active_joints=3, control_dt=1e-3)  # noqa: E731
     assert make("tuned").params["Kp"][0] == 123.0 and make("tuned_puma").params["Kp"][0] == 45.0
-    from benchmarks.paper import tuned_entry
+    from puma560.benchmarks.paper import tuned_entry
 
     assert tuned_entry("tuned", "puma", "ctc") == "tuned_puma" and tuned_entry("tuned", "generous", "ctc") == "tuned"
     assert tuned_entry("tuned", "puma", "pid") == "tuned"  # no tuned_puma entry: the tuned one

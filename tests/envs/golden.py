@@ -137,7 +137,7 @@ def roll(env, steps: int, scale: float, seed: int, actions=None) -> str:
 
 
 def case_hash(name: str) -> str:
-    from envs.puma560_env import Puma560Env
+    from puma560.envs.puma560_env import Puma560Env
 
     kwargs, steps, scale, seed = CASES[name]
     return roll(Puma560Env(**kwargs), steps, scale, seed)
@@ -145,8 +145,8 @@ def case_hash(name: str) -> str:
 
 def special_hashes() -> dict[str, str]:
     """The cases that are not just kwargs: divergence, user effects, effects added later."""
-    from envs.effects import BiasFault, Disturbance, GainFault
-    from envs.puma560_env import Puma560Env
+    from puma560.envs.effects import BiasFault, Disturbance, GainFault
+    from puma560.envs.puma560_env import Puma560Env
 
     out = {}
     env = Puma560Env(faults=None, duration=5.0)
@@ -209,7 +209,7 @@ def special_hashes() -> dict[str, str]:
 def sampler_hash() -> str:
     """SHA-256 of 1000 scenarios of envs.ScenarioSampler (the default distribution and one
     with every sensor fault), as JSON in the order the sampler writes the keys."""
-    from envs.scenarios import ScenarioSampler
+    from puma560.envs.scenarios import ScenarioSampler
 
     out = []
     for dist in (None, {"fault_type_probs": {"gain": 0.2, "sensor_bias": 0.2, "sensor_drift": 0.2,

@@ -19,9 +19,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from envs import effects as fx
-from envs.model import PUMA_TORQUE_LIMITS
-from envs.puma560_env import Puma560Env
+from puma560.envs import effects as fx
+from puma560.envs.model import PUMA_TORQUE_LIMITS
+from puma560.envs.puma560_env import Puma560Env
 import importlib.util
 from pathlib import Path
 
@@ -74,7 +74,7 @@ def test_user_effects_take_the_python_path():
 def test_batched_kernel_equals_single_envs():
     """effect_step and finish_step over B = 3 envs with different effects (and one with
     none) give each env's bits of the single-env kernel."""
-    from envs.puma560_env import finish_step
+    from puma560.envs.puma560_env import finish_step
 
     kws = [dict(faults=golden.EVERY_FAULT, disturbances=golden.EVERY_DISTURBANCE[:-1], duration=0.3),
            dict(faults="paper", friction="toolbox"), dict(faults=None, disturbances=None, friction=None)]
@@ -261,7 +261,7 @@ def test_new_faults_in_the_env_and_the_registry():
 
 
 def test_sampler_draws_the_new_types_only_when_asked():
-    from envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
+    from puma560.envs.scenarios import DEFAULT_DISTRIBUTION, ScenarioSampler
 
     assert "partial_saturation" not in DEFAULT_DISTRIBUTION["fault_type_probs"]
     s = ScenarioSampler({"n_faults_probs": [0.0, 1.0], "fault_type_probs": {"partial_saturation": 0.5,
