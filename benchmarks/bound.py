@@ -415,7 +415,7 @@ def _warm_start(env: Any, seed: int, steps_per_interval: int, n_intervals: int, 
 def _solve_grid(F: Any, x0: np.ndarray, lim: np.ndarray, T: float, dt: float, X0: np.ndarray, U0: np.ndarray,
                 *, x_lo: np.ndarray, x_hi: np.ndarray, tol: float, max_iter: int, verbose: bool,
                 regularisation: float = 0.0, mu_strategy: str = "adaptive",
-                ipopt_options: dict[str, Any] | None = None) -> dict[str, Any]:
+                ipopt_options: dict[str, Any] | None = None, proximal: float = 0.0) -> dict[str, Any]:
     """One IPOPT solve of the multiple-shooting NLP on the grid ``dt`` (N = T / dt intervals):
     unknowns the nodes X (2n, N+1) and the torques U (n, N), X[:, 0] = x0, |U| <= lim,
     ``x_lo <= X <= x_hi`` (the env's divergence limits)."""
@@ -433,6 +433,9 @@ def _solve_grid(F: Any, x0: np.ndarray, lim: np.ndarray, T: float, dt: float, X0
     if regularisation:  # on the torque's changes, normalised by the limits (see solve_bound)
         dU = (U[:, 1:] - U[:, :-1]) / ca.repmat(ca.DM(lim), 1, N - 1)
         J = J + regularisation * ca.sumsqr(dU) / N
+    if proximal:  # the distance of the torques to the initial guess's, normalised by the limits
+        U0c = np.clip(U0, -lim[:, None], lim[:, None])
+        J = J + proximal * ca.sumsqr((U - ca.DM(U0c)) / ca.repmat(ca.DM(lim), 1, N)) / N
     g = ca.vec(Xf - X[:, 1:])
     w = ca.veccat(X, U)
     nx = 2 * n * (N + 1)
@@ -468,7 +471,8 @@ def solve_bound(env_id: str, env_kwargs: dict[str, Any] | None = None, *, durati
                 regularisation: float = 0.0,
                 mu_strategy: str = "adaptive",
                 ipopt_options: dict[str, Any] | None = None,
-                fine_ipopt_options: dict[str, Any] | None = None) -> dict[str, Any]:
+                fine_ipopt_options: dict[str, Any] | None = None,
+                fine_proximal: float = 0.0) -> dict[str, Any]:
     """Solve the bound's optimal control problem (see the module docstring) for one scenario.
 
     Parameters
@@ -526,9 +530,9 @@ def solve_bound(env_id: str, env_kwargs: dict[str, Any] | None = None, *, durati
             raise ValueError(f"bound: {name} must be a positive integer, got {value!r}")
     if mu_strategy not in ("adaptive", "monotone"):
         raise ValueError(f"bound: mu_strategy must be 'adaptive' or 'monotone', got {mu_strategy!r}")
-    if isinstance(regularisation, bool) or not isinstance(regularisation, (int, float)) or not (
-            math.isfinite(regularisation) and regularisation >= 0):
-        raise ValueError(f"bound: regularisation must be a non-negative number, got {regularisation!r}")
+    for name, value in (("regularisation", regularisation), ("fine_proximal", fine_proximal)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"bound: {name} must be a non-negative number, got {value!r}")
     for name, value in (("ipopt_options", ipopt_options), ("fine_ipopt_options", fine_ipopt_options)):
         if value is not None and not (isinstance(value, dict) and all(isinstance(k, str) for k in value)):
             raise ValueError(f"bound: {name} must be None or a dict of IPOPT option names, got {value!r}")
@@ -607,7 +611,7 @@ def solve_bound(env_id: str, env_kwargs: dict[str, Any] | None = None, *, durati
                                              np.full((1, Nc), dt))[0])
         if fine_ipopt_options and stages:  # e.g. start the fine solve's barrier near the coarse optimum
             grid["ipopt_options"] = {**(ipopt_options or {}), **fine_ipopt_options}
-        final = _solve_grid(F, x0, lim, T, dt, X0, U0, tol=tol, **grid)
+        final = _solve_grid(F, x0, lim, T, dt, X0, U0, tol=tol, proximal=fine_proximal if stages else 0.0, **grid)
         stages.append(final)
         Xo, Uo, tgrid = final["X"], final["U"], final["tgrid"]
         per_joint = final["per_joint"]  # integral of e_j^2, rad^2 s, explicit RK4 on the solver's nodes and torques
@@ -658,6 +662,7 @@ def solve_bound(env_id: str, env_kwargs: dict[str, Any] | None = None, *, durati
                 "coarse_dt": coarse_dt,
                 "coarse_max_iter": coarse_max_iter,
                 "regularisation": regularisation,
+                "fine_proximal": fine_proximal if stages else 0.0,
                 "mu_strategy": mu_strategy,
                 "ipopt_options": dict(ipopt_options or {}),
                 "fine_ipopt_options": dict(fine_ipopt_options or {}),
@@ -753,8 +758,8 @@ def render_bound_rows(bound: dict[str, Any], controllers: dict[str, Any] | None 
     lines = []
     if bound.get("numerically_zero"):
         lines.append(f"Bound ({bound.get('env')}, limits {bound.get('action_limits')}): sum E^2 = "
-                     f"{bound['mse_sum']:.2e} rad^2, numerically zero: exact tracking is feasible in this "
-                     "mode, so no ratio is shown.")
+                     f"{bound['mse_sum']:.2e} rad^2, about 0 (exact tracking feasible in this mode), so no "
+                     "ratio is shown.")
         return lines
     lines += [head, sep]
     cells = " | ".join(f"{v:.4f}" for v in rmse)
@@ -847,6 +852,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fine-ipopt-options", default=None,
                         help="JSON object of IPOPT options for the fine solve only (after the --coarse-dt one), "
                              "e.g. '{\"mu_strategy\": \"monotone\", \"mu_init\": 1e-5}'")
+    parser.add_argument("--regularisation", type=float, default=0.0,
+                        help="weight of the mean squared torque change (over the limits) added to the solver's "
+                             "objective (default 0); the reported errors are the tracking error alone")
+    parser.add_argument("--fine-proximal", type=float, default=0.0,
+                        help="weight of the mean squared distance (over the limits) of the fine solve's torques to "
+                             "the coarse solve's, added to the fine solve's objective (default 0: none)")
     parser.add_argument("--seed", type=int, default=0, help="env reset seed (default 0)")
     parser.add_argument("--warm-start", default="ctc", choices=("ctc", "reference"), help="initial guess (default ctc)")
     parser.add_argument("--out", default=None, help="write the JSON here (default: stdout)")
@@ -875,6 +886,7 @@ def main(args: argparse.Namespace) -> int:
                       verbose=getattr(args, "verbose", 0) >= 1, progress=bool(args.progress),
                       coarse_dt=args.coarse_dt or None, coarse_max_iter=args.coarse_max_iter,
                       return_trajectory=bool(args.trajectory), mu_strategy=args.mu_strategy,
+                      regularisation=args.regularisation, fine_proximal=args.fine_proximal,
                       **opts)
     traj = out.pop("trajectory", None)
     if args.trajectory:

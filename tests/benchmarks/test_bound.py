@@ -163,12 +163,28 @@ def test_coarse_continuation_reaches_the_same_optimum(short_bound):
     assert b["mse_sum"] <= short_bound["mse_sum"] * (1 + 1e-4), (b["mse_sum"], short_bound["mse_sum"])
 
 
+def test_fine_proximal_solve_is_no_worse_than_the_coarse_one():
+    """--fine-proximal adds rho * mean ((u - u_coarse) / limit)^2 to the fine solve's objective: the coarse
+    torques (repeated) are feasible for it at zero proximal cost, so its optimum's tracking error is at most
+    the coarse solution's (integrated on the fine grid), and the reported error is the tracking error alone."""
+    b = B.solve_bound("Puma560Fault-v0", SHORT, duration=1.2, dt=0.01, jit=False, coarse_dt=0.04,
+                      fine_proximal=1e-2, fine_ipopt_options={"mu_strategy": "monotone", "mu_init": 1e-6})
+    assert b["solver"]["success"], b["solver"]
+    assert b["settings"]["fine_proximal"] == 1e-2 and b["solver"]["max_shooting_defect"] < 1e-6
+    coarse = b["solver"]["stages"][0]["objective"]
+    # (the coarse torques on the 10 ms RK4 grid differ from the 40 ms grid's integral by the RK4 error only)
+    assert b["objective"] <= coarse * (1 + 1e-3), (b["objective"], coarse)
+    np.testing.assert_allclose(b["mse_sum"], b["objective"] / 1.2, rtol=1e-12)
+    with pytest.raises(ValueError, match="fine_proximal"):
+        B.solve_bound("Puma560-v0", None, duration=0.2, fine_proximal=-1.0)
+
+
 def test_generous_limits_give_a_numerically_zero_bound():
     """With the generous limits (10x PUMA) the faulted plant can still be tracked exactly: ~0."""
     b = B.solve_bound("Puma560Fault-v0", {"faults": SHORT_FAULTS}, duration=1.2, dt=0.01, jit=False)
     assert b["solver"]["success"] and b["numerically_zero"], b["mse_sum"]
     lines = B.render_bound_rows(b, {"ctc": [1e-3, 1e-3, 1e-3]})
-    assert "exact tracking is feasible" in lines[0] and B.bound_ratio([1e-3] * 3, b) is None
+    assert "about 0 (exact tracking feasible" in lines[0] and B.bound_ratio([1e-3] * 3, b) is None
 
 
 def test_render_bound_rows_shows_ratios(short_bound):
