@@ -66,6 +66,34 @@ How strong the claim is (read this before quoting a number)
 * Speed: the interval function and its first and second derivatives are compiled with
   the system C compiler (``jit``, when ``gcc``/``cc`` is found; ~6x faster than CasADi's
   virtual machine, ~20 s of compilation), and IPOPT uses MUMPS.
+* Where the time goes (measured 2026-12-16 with IPOPT's ``print_timing_statistics``, the
+  machine shared, load average 2-7 on 2 cores): on the 10 ms grid (4000 intervals, 36 000
+  unknowns) an iteration costs ~3.5 s wall, of which the function evaluations ~2.7 s (the
+  Lagrangian's Hessian 1.6 s, the constraint Jacobian 0.6 s) and MUMPS ~0.5 s: the
+  derivatives, not the linear solver.  Compiling at ``-O1`` instead of ``-O0`` makes the
+  Hessian 2.6x faster but its 1.3 MB of C takes 59 s instead of 16 s to compile (unloaded;
+  minutes under load), so ``-O0`` is kept.  The iteration count is the larger problem: the
+  40 ms solve needs ~300 iterations from CTC, the 10 ms one more than 200.  The objective
+  penalises q only and the torque enters affinely, so the problem is singular in the
+  torque's high-frequency content (and chatters where a saturated arc meets a tracking
+  one); IPOPT corrects the Hessian's inertia at nearly every iteration and takes long,
+  short steps.  Tried and not kept: torques scaled to ``|u / limit| <= 1`` (worse: 207
+  iterations of the 40 ms solve left it at 0.148 rad^2, against 307 iterations to converge
+  unscaled); ``regularisation`` 1e-4 on the 10 ms solve (still not converged after 49
+  iterations, 10 min).  HSL's MA27/MA57 are not shipped with the casadi wheel (IPOPT lists
+  them, ``libhsl.so`` is absent), so MUMPS it is.
+* ``fine_proximal`` (``--fine-proximal RHO``): the fine solve minimises ``J + RHO mean_k
+  sum_j ((u_j[k] - u_c,j[k]) / limit_j)^2`` with ``u_c`` the coarse solve's torques.  The
+  coarse torques are feasible for it at zero penalty, so the fine optimum's tracking error
+  is at most theirs; the penalty gives every torque direction some curvature.
+  The value is still the tracking error of a 10 ms torque signal (the penalty is not
+  reported in ``mse_sum``), hence an achievable error; it is above the unpenalised 10 ms
+  optimum by an amount the result does not certify (the proximal term keeps the solution
+  near the coarse one).  Measured on the 40 s PUMA scenario with ``RHO = 1e-2`` (monotone
+  barrier from ``mu_init`` 1e-6): 12 well-behaved iterations (defects <= 5e-5), then the
+  same long, inertia-corrected steps (defects up to 8e-3 by iteration 17); not converged
+  when stopped after 20 iterations.  It is not enough on its own; the short scenario of the
+  tests converges with it.
 
 Unsupported effects (ValueError naming them): stuck faults (their torque depends on the
 command at onset), bias faults with a callable value, the toolbox's Coulomb friction
@@ -816,6 +844,13 @@ def render_bound_section(rows: list[dict[str, Any]], bounds: list[dict[str, Any]
                  and r.get("duration_s") is not None and abs(float(r["duration_s"]) - b["duration"]) < 1e-9
                  and r.get("rmse") and not r.get("diverged")]
         if not match:
+            continue
+        if b.get("numerically_zero"):  # one line for the scenario and mode: no ratios to show per parameter set
+            L.append(f"### `{match[0].get('scenario', b['env'])}` (`{b['env']}`), `{mode}` limits")
+            L.append("")
+            L += render_bound_rows(b)
+            L.append("")
+            shown += 1
             continue
         for ps in sorted({r["params"] for r in match}):
             scen = match[0].get("scenario", b["env"])

@@ -247,3 +247,40 @@ def test_committed_generous_bound_is_numerically_zero():
     b = _committed("generous")
     assert b["duration"] == 40.0 and b["settings"]["dt"] <= 0.01 and b["solver"]["success"]
     assert b["numerically_zero"] and b["mse_sum"] < B.NUMERICAL_ZERO
+
+
+def test_normal_scenario_is_exactly_trackable_under_the_puma_limits():
+    """README's claim for Puma560-v0 under the PUMA limits: the torque that makes q follow (70) exactly,
+    M(q_d) qdd_d + C qd_d + g minus friction (68) and load (69) (no faults), stays within the rated
+    torques at every 1 ms sample of the 40 s, so the bound there is about 0.  Measured: at most
+    4.9, 49.0, 14.6 N m against 97.6, 186.4, 89.4 N m.  Under (71) the same torque leaves the limits
+    (joint 2 needs ~299 N m commanded after its 85 % loss), which is why that bound is positive."""
+    peaks = {}
+    for env_id in ("Puma560-v0", "Puma560Fault-v0"):
+        env = make_env(env_id, {"action_limits": "puma"})
+        base = env.unwrapped
+        t, u = ca.SX.sym("t"), ca.SX.sym("u", 3)
+        qd_ = B._reference_sx(env, t)
+        vd_ = ca.jacobian(qd_, t)
+        ad_ = ca.jacobian(vd_, t)
+        plant = B.plant_torque(env, t, qd_, vd_, u)
+        A, b = ca.jacobian(plant, u), ca.substitute(plant, u, ca.SX.zeros(3))
+        u_id = ca.solve(A, B.rne_function(base.model)(qd_, vd_, ad_) - b)
+        f = ca.Function("u_id", [t], [u_id]).map(40001)
+        peaks[env_id] = np.abs(np.asarray(f(np.linspace(0.0, 40.0, 40001)[None, :]))).max(axis=1)
+        lim = np.asarray(base.action_limits)
+        env.close()
+    assert np.all(peaks["Puma560-v0"] < lim), peaks
+    np.testing.assert_allclose(peaks["Puma560-v0"], [4.85, 48.99, 14.60], atol=0.01)
+    assert peaks["Puma560Fault-v0"][1] > lim[1]
+
+
+def test_report_section_says_about_zero_once_per_scenario_and_mode():
+    """A numerically zero bound (the committed generous one) gives one 'about 0' line for its scenario and
+    mode, not a ratio (a division by ~0) nor one copy per parameter set."""
+    b = json.loads((BOUNDS / "Puma560Fault-v0_generous.json").read_text())
+    rows = [{"scenario": "fault", "env_id": "Puma560Fault-v0", "policy": p, "params": ps, "duration_s": 40.0,
+             "rmse": [0.01, 0.02, 0.03], "diverged": False} for p in ("ctc", "pid") for ps in ("paper", "tuned")]
+    lines = B.render_bound_section(rows, [b])
+    assert sum("about 0 (exact tracking feasible" in line for line in lines) == 1
+    assert not any(line.startswith("| ctc |") or "ratio to bound" in line for line in lines)
