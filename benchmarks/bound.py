@@ -92,8 +92,14 @@ How strong the claim is (read this before quoting a number)
   near the coarse one).  Measured on the 40 s PUMA scenario with ``RHO = 1e-2`` (monotone
   barrier from ``mu_init`` 1e-6): 12 well-behaved iterations (defects <= 5e-5), then the
   same long, inertia-corrected steps (defects up to 8e-3 by iteration 17); not converged
-  when stopped after 20 iterations.  It is not enough on its own; the short scenario of the
-  tests converges with it.
+  when stopped after 20 iterations.  With ``RHO = 1`` it converges: IPOPT
+  ``Solve_Succeeded`` in 15 iterations (46 s) from the 40 ms solution, tracking error
+  0.116312 rad^2 (the 40 ms solve's: 0.116379): a polish of the coarse solution on
+  the 10 ms grid, not the unpenalised 10 ms optimum, which is lower (an unconverged run
+  reached 0.105).  This is the committed PUMA result
+  (``benchmarks/bounds/Puma560Fault-v0_puma.json``, its settings inside): the whole command
+  took 5.6 min wall, 2.8 min of CPU, at load average 1.6-3.9 on the shared 2 cores (40 ms
+  solve 305 iterations, 232 s; compile, warm start and builds the rest).
 
 Unsupported effects (ValueError naming them): stuck faults (their torque depends on the
 command at onset), bias faults with a callable value, the toolbox's Coulomb friction
