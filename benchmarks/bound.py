@@ -806,8 +806,11 @@ def render_bound_rows(bound: dict[str, Any], controllers: dict[str, Any] | None 
     s = bound["solver"]
     lines.append("")
     lines.append(f"Bound: IPOPT {s['status']} in {s['iterations']} iterations (tol {s['tol']:g}), "
-                 f"{bound['settings']['transcription']}, dt = {bound['settings']['dt'] * 1e3:g} ms; it bounds the "
-                 "sum over joints of the mean-square error, not each joint.")
+                 f"{bound['settings']['transcription']}, dt = {bound['settings']['dt'] * 1e3:g} ms"
+                 + (f" (held near the {bound['settings']['coarse_dt'] * 1e3:g} ms solution by a proximal term of weight "
+                    f"{bound['settings']['fine_proximal']:g}: an achievable error, possibly above the unpenalised optimum)"
+                    if bound["settings"].get("fine_proximal") else "")
+                 + "; it bounds the sum over joints of the mean-square error, not each joint.")
     return lines
 
 
