@@ -66,6 +66,40 @@ How strong the claim is (read this before quoting a number)
 * Speed: the interval function and its first and second derivatives are compiled with
   the system C compiler (``jit``, when ``gcc``/``cc`` is found; ~6x faster than CasADi's
   virtual machine, ~20 s of compilation), and IPOPT uses MUMPS.
+* Where the time goes (measured 2026-12-16 with IPOPT's ``print_timing_statistics``, the
+  machine shared, load average 2-7 on 2 cores): on the 10 ms grid (4000 intervals, 36 000
+  unknowns) an iteration costs ~3.5 s wall, of which the function evaluations ~2.7 s (the
+  Lagrangian's Hessian 1.6 s, the constraint Jacobian 0.6 s) and MUMPS ~0.5 s: the
+  derivatives, not the linear solver.  Compiling at ``-O1`` instead of ``-O0`` makes the
+  Hessian 2.6x faster but its 1.3 MB of C takes 59 s instead of 16 s to compile (unloaded;
+  minutes under load), so ``-O0`` is kept.  The iteration count is the larger problem: the
+  40 ms solve needs ~300 iterations from CTC, the 10 ms one more than 200.  The objective
+  penalises q only and the torque enters affinely, so the problem is singular in the
+  torque's high-frequency content (and chatters where a saturated arc meets a tracking
+  one); IPOPT corrects the Hessian's inertia at nearly every iteration and takes long,
+  short steps.  Tried and not kept: torques scaled to ``|u / limit| <= 1`` (worse: 207
+  iterations of the 40 ms solve left it at 0.148 rad^2, against 307 iterations to converge
+  unscaled); ``regularisation`` 1e-4 on the 10 ms solve (still not converged after 49
+  iterations, 10 min).  HSL's MA27/MA57 are not shipped with the casadi wheel (IPOPT lists
+  them, ``libhsl.so`` is absent), so MUMPS it is.
+* ``fine_proximal`` (``--fine-proximal RHO``): the fine solve minimises ``J + RHO mean_k
+  sum_j ((u_j[k] - u_c,j[k]) / limit_j)^2`` with ``u_c`` the coarse solve's torques.  The
+  coarse torques are feasible for it at zero penalty, so the fine optimum's tracking error
+  is at most theirs; the penalty gives every torque direction some curvature.
+  The value is still the tracking error of a 10 ms torque signal (the penalty is not
+  reported in ``mse_sum``), hence an achievable error; it is above the unpenalised 10 ms
+  optimum by an amount the result does not certify (the proximal term keeps the solution
+  near the coarse one).  Measured on the 40 s PUMA scenario with ``RHO = 1e-2`` (monotone
+  barrier from ``mu_init`` 1e-6): 12 well-behaved iterations (defects <= 5e-5), then the
+  same long, inertia-corrected steps (defects up to 8e-3 by iteration 17); not converged
+  when stopped after 20 iterations.  With ``RHO = 1`` it converges: IPOPT
+  ``Solve_Succeeded`` in 15 iterations (46 s) from the 40 ms solution, tracking error
+  0.116312 rad^2 (the 40 ms solve's: 0.116379): a polish of the coarse solution on
+  the 10 ms grid, not the unpenalised 10 ms optimum, which is lower (an unconverged run
+  reached 0.105).  This is the committed PUMA result
+  (``benchmarks/bounds/Puma560Fault-v0_puma.json``, its settings inside): the whole command
+  took 5.6 min wall, 2.8 min of CPU, at load average 1.6-3.9 on the shared 2 cores (40 ms
+  solve 305 iterations, 232 s; compile, warm start and builds the rest).
 
 Unsupported effects (ValueError naming them): stuck faults (their torque depends on the
 command at onset), bias faults with a callable value, the toolbox's Coulomb friction
@@ -415,7 +449,7 @@ def _warm_start(env: Any, seed: int, steps_per_interval: int, n_intervals: int, 
 def _solve_grid(F: Any, x0: np.ndarray, lim: np.ndarray, T: float, dt: float, X0: np.ndarray, U0: np.ndarray,
                 *, x_lo: np.ndarray, x_hi: np.ndarray, tol: float, max_iter: int, verbose: bool,
                 regularisation: float = 0.0, mu_strategy: str = "adaptive",
-                ipopt_options: dict[str, Any] | None = None) -> dict[str, Any]:
+                ipopt_options: dict[str, Any] | None = None, proximal: float = 0.0) -> dict[str, Any]:
     """One IPOPT solve of the multiple-shooting NLP on the grid ``dt`` (N = T / dt intervals):
     unknowns the nodes X (2n, N+1) and the torques U (n, N), X[:, 0] = x0, |U| <= lim,
     ``x_lo <= X <= x_hi`` (the env's divergence limits)."""
@@ -433,6 +467,9 @@ def _solve_grid(F: Any, x0: np.ndarray, lim: np.ndarray, T: float, dt: float, X0
     if regularisation:  # on the torque's changes, normalised by the limits (see solve_bound)
         dU = (U[:, 1:] - U[:, :-1]) / ca.repmat(ca.DM(lim), 1, N - 1)
         J = J + regularisation * ca.sumsqr(dU) / N
+    if proximal:  # the distance of the torques to the initial guess's, normalised by the limits
+        U0c = np.clip(U0, -lim[:, None], lim[:, None])
+        J = J + proximal * ca.sumsqr((U - ca.DM(U0c)) / ca.repmat(ca.DM(lim), 1, N)) / N
     g = ca.vec(Xf - X[:, 1:])
     w = ca.veccat(X, U)
     nx = 2 * n * (N + 1)
@@ -468,7 +505,8 @@ def solve_bound(env_id: str, env_kwargs: dict[str, Any] | None = None, *, durati
                 regularisation: float = 0.0,
                 mu_strategy: str = "adaptive",
                 ipopt_options: dict[str, Any] | None = None,
-                fine_ipopt_options: dict[str, Any] | None = None) -> dict[str, Any]:
+                fine_ipopt_options: dict[str, Any] | None = None,
+                fine_proximal: float = 0.0) -> dict[str, Any]:
     """Solve the bound's optimal control problem (see the module docstring) for one scenario.
 
     Parameters
@@ -526,9 +564,9 @@ def solve_bound(env_id: str, env_kwargs: dict[str, Any] | None = None, *, durati
             raise ValueError(f"bound: {name} must be a positive integer, got {value!r}")
     if mu_strategy not in ("adaptive", "monotone"):
         raise ValueError(f"bound: mu_strategy must be 'adaptive' or 'monotone', got {mu_strategy!r}")
-    if isinstance(regularisation, bool) or not isinstance(regularisation, (int, float)) or not (
-            math.isfinite(regularisation) and regularisation >= 0):
-        raise ValueError(f"bound: regularisation must be a non-negative number, got {regularisation!r}")
+    for name, value in (("regularisation", regularisation), ("fine_proximal", fine_proximal)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"bound: {name} must be a non-negative number, got {value!r}")
     for name, value in (("ipopt_options", ipopt_options), ("fine_ipopt_options", fine_ipopt_options)):
         if value is not None and not (isinstance(value, dict) and all(isinstance(k, str) for k in value)):
             raise ValueError(f"bound: {name} must be None or a dict of IPOPT option names, got {value!r}")
@@ -607,7 +645,7 @@ def solve_bound(env_id: str, env_kwargs: dict[str, Any] | None = None, *, durati
                                              np.full((1, Nc), dt))[0])
         if fine_ipopt_options and stages:  # e.g. start the fine solve's barrier near the coarse optimum
             grid["ipopt_options"] = {**(ipopt_options or {}), **fine_ipopt_options}
-        final = _solve_grid(F, x0, lim, T, dt, X0, U0, tol=tol, **grid)
+        final = _solve_grid(F, x0, lim, T, dt, X0, U0, tol=tol, proximal=fine_proximal if stages else 0.0, **grid)
         stages.append(final)
         Xo, Uo, tgrid = final["X"], final["U"], final["tgrid"]
         per_joint = final["per_joint"]  # integral of e_j^2, rad^2 s, explicit RK4 on the solver's nodes and torques
@@ -658,6 +696,7 @@ def solve_bound(env_id: str, env_kwargs: dict[str, Any] | None = None, *, durati
                 "coarse_dt": coarse_dt,
                 "coarse_max_iter": coarse_max_iter,
                 "regularisation": regularisation,
+                "fine_proximal": fine_proximal if stages else 0.0,
                 "mu_strategy": mu_strategy,
                 "ipopt_options": dict(ipopt_options or {}),
                 "fine_ipopt_options": dict(fine_ipopt_options or {}),
@@ -753,8 +792,8 @@ def render_bound_rows(bound: dict[str, Any], controllers: dict[str, Any] | None 
     lines = []
     if bound.get("numerically_zero"):
         lines.append(f"Bound ({bound.get('env')}, limits {bound.get('action_limits')}): sum E^2 = "
-                     f"{bound['mse_sum']:.2e} rad^2, numerically zero: exact tracking is feasible in this "
-                     "mode, so no ratio is shown.")
+                     f"{bound['mse_sum']:.2e} rad^2, about 0 (exact tracking feasible in this mode), so no "
+                     "ratio is shown.")
         return lines
     lines += [head, sep]
     cells = " | ".join(f"{v:.4f}" for v in rmse)
@@ -767,8 +806,11 @@ def render_bound_rows(bound: dict[str, Any], controllers: dict[str, Any] | None 
     s = bound["solver"]
     lines.append("")
     lines.append(f"Bound: IPOPT {s['status']} in {s['iterations']} iterations (tol {s['tol']:g}), "
-                 f"{bound['settings']['transcription']}, dt = {bound['settings']['dt'] * 1e3:g} ms; it bounds the "
-                 "sum over joints of the mean-square error, not each joint.")
+                 f"{bound['settings']['transcription']}, dt = {bound['settings']['dt'] * 1e3:g} ms"
+                 + (f" (held near the {bound['settings']['coarse_dt'] * 1e3:g} ms solution by a proximal term of weight "
+                    f"{bound['settings']['fine_proximal']:g}: an achievable error, possibly above the unpenalised optimum)"
+                    if bound["settings"].get("fine_proximal") else "")
+                 + "; it bounds the sum over joints of the mean-square error, not each joint.")
     return lines
 
 
@@ -812,6 +854,13 @@ def render_bound_section(rows: list[dict[str, Any]], bounds: list[dict[str, Any]
                  and r.get("rmse") and not r.get("diverged")]
         if not match:
             continue
+        if b.get("numerically_zero"):  # one line for the scenario and mode: no ratios to show per parameter set
+            L.append(f"### `{match[0].get('scenario', b['env'])}` (`{b['env']}`), `{mode}` limits")
+            L.append("")
+            L += render_bound_rows(b)
+            L.append("")
+            shown += 1
+            continue
         for ps in sorted({r["params"] for r in match}):
             scen = match[0].get("scenario", b["env"])
             L.append(f"### `{scen}` (`{b['env']}`), `{mode}` limits, params = `{ps}`")
@@ -847,6 +896,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fine-ipopt-options", default=None,
                         help="JSON object of IPOPT options for the fine solve only (after the --coarse-dt one), "
                              "e.g. '{\"mu_strategy\": \"monotone\", \"mu_init\": 1e-5}'")
+    parser.add_argument("--regularisation", type=float, default=0.0,
+                        help="weight of the mean squared torque change (over the limits) added to the solver's "
+                             "objective (default 0); the reported errors are the tracking error alone")
+    parser.add_argument("--fine-proximal", type=float, default=0.0,
+                        help="weight of the mean squared distance (over the limits) of the fine solve's torques to "
+                             "the coarse solve's, added to the fine solve's objective (default 0: none)")
     parser.add_argument("--seed", type=int, default=0, help="env reset seed (default 0)")
     parser.add_argument("--warm-start", default="ctc", choices=("ctc", "reference"), help="initial guess (default ctc)")
     parser.add_argument("--out", default=None, help="write the JSON here (default: stdout)")
@@ -875,6 +930,7 @@ def main(args: argparse.Namespace) -> int:
                       verbose=getattr(args, "verbose", 0) >= 1, progress=bool(args.progress),
                       coarse_dt=args.coarse_dt or None, coarse_max_iter=args.coarse_max_iter,
                       return_trajectory=bool(args.trajectory), mu_strategy=args.mu_strategy,
+                      regularisation=args.regularisation, fine_proximal=args.fine_proximal,
                       **opts)
     traj = out.pop("trajectory", None)
     if args.trajectory:
