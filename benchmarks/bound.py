@@ -877,6 +877,19 @@ def render_bound_section(rows: list[dict[str, Any]], bounds: list[dict[str, Any]
 # --------------------------------------------------------------------------- CLI
 
 
+#: The command line's defaults for the fine solve: the settings that make the 10-ms solve of
+#: ``Puma560Fault-v0`` under the PUMA limits converge (``benchmarks/bounds/*_puma.json``
+#: records them).  The coarse solve gets more iterations; the fine one starts its monotone
+#: barrier at mu = 1e-6 near the coarse solution and holds its torques near the coarse
+#: solve's (``fine_proximal``), so its tracking error is at most the coarse one's (see the
+#: module docstring for what this costs in tightness).  :func:`solve_bound`'s own defaults
+#: are the plain problem; ``--fine-proximal 0 --fine-ipopt-options '{}'`` gives it here.
+CLI_COARSE_MAX_ITER = 400
+CLI_FINE_PROXIMAL = 1.0
+CLI_FINE_IPOPT_OPTIONS = {"mu_strategy": "monotone", "mu_init": 1e-6, "bound_push": 1e-6, "bound_frac": 1e-6,
+                          "bound_mult_init_method": "mu-based"}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", required=True, help="env id, e.g. Puma560Fault-v0")
     parser.add_argument("--env-kwargs", default=None, help="JSON object of env arguments, e.g. '{\"action_limits\": \"puma\"}'")
@@ -887,21 +900,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="first solve on this coarser grid, then on --dt from its solution (default 0.04; 0: off)")
     parser.add_argument("--tol", type=float, default=1e-8, help="IPOPT tol (default 1e-8)")
     parser.add_argument("--max-iter", type=int, default=300, help="IPOPT max_iter (default 300)")
-    parser.add_argument("--coarse-max-iter", type=int, default=COARSE_MAX_ITER,
-                        help=f"IPOPT max_iter on the coarse grid (default {COARSE_MAX_ITER})")
+    parser.add_argument("--coarse-max-iter", type=int, default=CLI_COARSE_MAX_ITER,
+                        help=f"IPOPT max_iter on the coarse grid (default {CLI_COARSE_MAX_ITER})")
     parser.add_argument("--mu-strategy", default="adaptive", choices=("adaptive", "monotone"),
                         help="IPOPT's barrier update (default adaptive)")
     parser.add_argument("--ipopt-options", default=None,
                         help="JSON object of further IPOPT options for every solve, e.g. '{\"acceptable_iter\": 5}'")
-    parser.add_argument("--fine-ipopt-options", default=None,
-                        help="JSON object of IPOPT options for the fine solve only (after the --coarse-dt one), "
-                             "e.g. '{\"mu_strategy\": \"monotone\", \"mu_init\": 1e-5}'")
+    parser.add_argument("--fine-ipopt-options", default=json.dumps(CLI_FINE_IPOPT_OPTIONS),
+                        help="JSON object of IPOPT options for the fine solve only (after the --coarse-dt one; "
+                             f"default {json.dumps(CLI_FINE_IPOPT_OPTIONS)}; '{{}}': none)")
     parser.add_argument("--regularisation", type=float, default=0.0,
                         help="weight of the mean squared torque change (over the limits) added to the solver's "
                              "objective (default 0); the reported errors are the tracking error alone")
-    parser.add_argument("--fine-proximal", type=float, default=0.0,
+    parser.add_argument("--fine-proximal", type=float, default=CLI_FINE_PROXIMAL,
                         help="weight of the mean squared distance (over the limits) of the fine solve's torques to "
-                             "the coarse solve's, added to the fine solve's objective (default 0: none)")
+                             f"the coarse solve's, added to the fine solve's objective (default {CLI_FINE_PROXIMAL}; "
+                             "0: none)")
     parser.add_argument("--seed", type=int, default=0, help="env reset seed (default 0)")
     parser.add_argument("--warm-start", default="ctc", choices=("ctc", "reference"), help="initial guess (default ctc)")
     parser.add_argument("--out", default=None, help="write the JSON here (default: stdout)")
@@ -920,7 +934,7 @@ def main(args: argparse.Namespace) -> int:
     for flag in ("ipopt_options", "fine_ipopt_options"):
         text = getattr(args, flag)
         try:
-            opts[flag] = json.loads(text) if text else None
+            opts[flag] = (json.loads(text) or None) if text else None
         except json.JSONDecodeError as exc:
             raise ValueError(f"bound: --{flag.replace('_', '-')} must be a JSON object: {exc}") from None
         if opts[flag] is not None and not isinstance(opts[flag], dict):

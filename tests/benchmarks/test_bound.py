@@ -284,3 +284,22 @@ def test_report_section_says_about_zero_once_per_scenario_and_mode():
     lines = B.render_bound_section(rows, [b])
     assert sum("about 0 (exact tracking feasible" in line for line in lines) == 1
     assert not any(line.startswith("| ctc |") or "ratio to bound" in line for line in lines)
+
+
+def test_the_plain_command_has_the_settings_of_the_committed_puma_bound():
+    """`puma560 bound --env Puma560Fault-v0 --env-kwargs '{"action_limits": "puma"}'` (issue 17's
+    command, no further options) must solve the problem the committed file records: its
+    command-line defaults are that file's solver settings (rerun here, it gave the same
+    mse_sum to the last digit in 3.2 min; README, bound section)."""
+    import argparse
+
+    committed = json.loads((BOUNDS / "Puma560Fault-v0_puma.json").read_text())["settings"]
+    parser = argparse.ArgumentParser()
+    B.add_arguments(parser)
+    args = parser.parse_args(["--env", "Puma560Fault-v0"])
+    assert args.dt == committed["dt"] and args.coarse_dt == committed["coarse_dt"]
+    assert args.coarse_max_iter == committed["coarse_max_iter"]
+    assert args.fine_proximal == committed["fine_proximal"]
+    assert json.loads(args.fine_ipopt_options) == committed["fine_ipopt_options"]
+    assert args.mu_strategy == committed["mu_strategy"] and args.warm_start == committed["warm_start"]
+    assert args.regularisation == committed["regularisation"]
