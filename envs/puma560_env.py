@@ -607,7 +607,13 @@ class Puma560Env(EffectHost, gym.Env):
         self._last_obs = obs
         r_track = -self.tracking_weight * err2
         r_torque = -self.torque_weight * cost
-        info = {
+        info = self._step_info(r, t, False, None, r_track, r_torque)
+        return obs, r_track + r_torque, False, k >= self.max_steps, info
+
+    def _step_info(self, r, t: float, diverged: bool, cause, r_track: float, r_torque: float) -> dict:
+        """The ``info`` of a step from its row ``r`` of :func:`finish_step` (one layout for the
+        normal and the diverged step)."""
+        return {
             "t": t,
             "tracking_error": r[5],
             "commanded_torque": r[6],
@@ -618,12 +624,11 @@ class Puma560Env(EffectHost, gym.Env):
             "fault_profile": r[11],
             "fault_active": r[11] > 0.0,
             "action_clipped": int(self._clipped[0]),
-            "diverged": False,
-            "divergence_cause": None,
+            "diverged": diverged,
+            "divergence_cause": cause,
             "reward_tracking": r_track,
             "reward_torque": r_torque,
         }
-        return obs, r_track + r_torque, False, k >= self.max_steps, info
 
     def _diverged_step(self, qpos_now: list[float], qvel_now: list[float], t: float):
         """The result of a diverged step: the last finite observation and the error it
@@ -639,22 +644,8 @@ class Puma560Env(EffectHost, gym.Env):
         r = rows[0]
         obs = r[:5].reshape(5 * n)
         self._last_obs = obs
-        info = {
-            "t": t,
-            "tracking_error": r[5],
-            "commanded_torque": r[6],
-            "applied_torque": r[7],
-            "fault_torque": r[8],
-            "friction_torque": r[9],
-            "disturbance_torque": r[10],
-            "fault_profile": r[11],
-            "fault_active": r[11] > 0.0,
-            "action_clipped": int(self._clipped[0]),
-            "diverged": True,
-            "divergence_cause": self._divergence_cause(qpos_now, qvel_now, t),
-            "reward_tracking": -self.tracking_weight * err2,
-            "reward_torque": -self.torque_weight * cost,
-        }
+        info = self._step_info(r, t, True, self._divergence_cause(qpos_now, qvel_now, t),
+                               -self.tracking_weight * err2, -self.torque_weight * cost)
         return obs, self._divergence_reward, True, False, info
 
     def render(self):
