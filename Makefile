@@ -10,7 +10,7 @@ STAMP  := $(VENV)/.installed
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade "pip>=24"
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,rl,ray,data]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[test,rl,ray,data,postgres]"
 	touch $(STAMP)
 
 # Mesa's EGL/OSMesa libraries for offscreen rendering (apt-get, when root and missing).

@@ -12,10 +12,22 @@ Studies
     machines then tune the same studies).  A rerun continues every study up to ``--trials``
     finished trials (``optuna-dashboard sqlite:///results/tune/tune.db`` opens it).  The studies
     are independent and distributed over ``--workers`` processes; each study is sequential.
+Shared storage
+    With ``--storage URL`` (PostgreSQL needs the ``postgres`` extra: ``pip install
+    'puma560-ftc[postgres]'``, URL ``postgresql+psycopg://user@host/db``), several runs, on this
+    machine or others, work on the same studies: each keeps drawing and scoring trials until the
+    study has ``--trials`` finished ones (so it may end a few above).  Trials carry a heartbeat
+    (:data:`HEARTBEAT_S`); one whose worker died is failed by the next worker after
+    :data:`GRACE_S` (Optuna's ``fail_stale_trials``), never while its worker runs.  In the default
+    local database (owned by the run through the output folder's lock) a trial left running by
+    an interrupted run is failed at the start of the next one.  Several workers on one study
+    make it depend on their timing: only a study run by one worker at a time is deterministic.
 Sampler
-    TPE (default), CMA-ES or random (``--sampler``).  Trial ``k`` of a study is drawn by a
-    sampler seeded with ``(seed, controller, mode, k)`` (:func:`trial_seed`), so a study is
-    deterministic for a given seed and resuming it draws exactly what an uninterrupted run would.
+    TPE (default), CMA-ES or random (``--sampler``).  The trial drawn after ``k`` finished
+    (complete or pruned) trials uses a sampler seeded with ``(seed, controller, mode, k)``
+    (:func:`trial_seed`), so a study is deterministic for a given seed, and resuming it draws
+    exactly what an uninterrupted run would (a trial an interruption left unfinished is failed,
+    and failed trials neither count nor enter the sampler's history).
     Trial 0 is the ``paper`` set (Table I, or the documented default), enqueued.
 Budget
     The same for every controller: ``--trials`` (default 150) finished trials (complete or
@@ -67,6 +79,7 @@ import json
 import math
 import os
 import time
+import warnings
 import zlib
 from pathlib import Path
 from typing import Any
@@ -300,17 +313,59 @@ def _sampler(kind: str, seed: int):
     raise ValueError(f"--sampler must be one of tpe, cmaes, random, found {kind!r}")
 
 
-def _storage(url: str):
+#: Heartbeat of a running trial in a shared storage, s; a trial whose heartbeat is older than
+#: GRACE_S (its worker died) is failed by the next worker (optuna.storages.fail_stale_trials).
+HEARTBEAT_S = 30
+GRACE_S = 120
+
+
+def check_storage_url(url: str) -> None:
+    """ValueError unless ``url`` is an SQLAlchemy database URL whose driver is installed."""
+    import sqlalchemy
+    from sqlalchemy.exc import ArgumentError, NoSuchModuleError
+
+    try:
+        parsed = sqlalchemy.engine.make_url(url)
+    except ArgumentError:
+        raise ValueError(f"--storage must be a database URL such as sqlite:///path/tune.db or "
+                         f"postgresql+psycopg://user@host/db, found {url!r}") from None
+    try:
+        parsed.get_dialect().import_dbapi()
+    except NoSuchModuleError:
+        raise ValueError(f"--storage {url!r}: no database dialect {parsed.drivername!r}; use sqlite:///path "
+                         f"or postgresql+psycopg://user@host/db") from None
+    except ImportError as exc:
+        raise ValueError(f"--storage {url!r} needs a database driver that is not installed ({exc}); for "
+                         f"PostgreSQL: pip install 'puma560-ftc[postgres]'") from None
+
+
+def _storage(url: str, shared: bool = False):
     import optuna
 
+    kw: dict[str, Any] = {}
+    if shared:  # other workers may run trials of the same study: heartbeats tell the dead ones
+        kw.update(heartbeat_interval=HEARTBEAT_S, grace_period=GRACE_S)
     if url.startswith("sqlite:"):  # two worker processes share the file: wait for its lock
-        return optuna.storages.RDBStorage(url, engine_kwargs={"connect_args": {"timeout": 120}})
-    return optuna.storages.RDBStorage(url)
+        kw["engine_kwargs"] = {"connect_args": {"timeout": 120}}
+    from sqlalchemy.exc import IntegrityError, ProgrammingError
+
+    for attempt in range(5):
+        try:
+            with warnings.catch_warnings():  # heartbeats are "experimental" since Optuna 2.9
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                return optuna.storages.RDBStorage(url, **kw)
+        except (IntegrityError, ProgrammingError):  # another worker is creating the schema right now
+            if attempt == 4:
+                raise
+            time.sleep(0.5 * (attempt + 1))
 
 
 def run_study(name: str, mode: str, *, storage: str, trials: int, suite: list[dict[str, Any]], seed: int = 0,
-              sampler: str = "tpe", rungs: tuple[int, ...] = RUNGS, progress: bool = False) -> dict[str, Any]:
-    """Run (or continue) study ``name-mode`` to ``trials`` finished trials; returns its summary."""
+              sampler: str = "tpe", rungs: tuple[int, ...] = RUNGS, progress: bool = False,
+              shared: bool = False) -> dict[str, Any]:
+    """Run (or continue) study ``name-mode`` to ``trials`` finished trials; returns its summary.
+
+    ``shared``: other runs may work on the same study (``--storage``; module docstring)."""
     import optuna
     from optuna.trial import TrialState
 
@@ -319,12 +374,16 @@ def run_study(name: str, mode: str, *, storage: str, trials: int, suite: list[di
     if sum(rungs) != len(suite):
         raise ValueError(f"rungs {rungs} must sum to the suite's {len(suite)} scenarios")
     study_name = f"{name}-{mode}"
-    store = _storage(storage)
+    store = _storage(storage, shared)
     pruner = optuna.pruners.PercentilePruner(PRUNE_PERCENTILE, n_startup_trials=PRUNE_STARTUP, n_warmup_steps=0)
     study = optuna.create_study(study_name=study_name, storage=store, direction="minimize", load_if_exists=True,
                                 pruner=pruner)
-    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING, TrialState.WAITING)):
-        if t.state == TrialState.RUNNING:  # left by an interrupted run: it never finished
+    if shared:  # running trials may be another worker's: fail only those whose heartbeat stopped
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)
+    else:  # this run owns the storage: a running trial was left by an interrupted run
+        for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
             store.set_trial_state_values(t._trial_id, TrialState.FAIL)
     study.set_user_attr("suite", [s["name"] for s in suite])
     study.set_user_attr("search_space", {k: list(v) for k, v in space.items()})
@@ -363,8 +422,8 @@ def run_study(name: str, mode: str, *, storage: str, trials: int, suite: list[di
     if not any(t.number == 0 for t in done) and not study.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
         study.enqueue_trial(paper_values(name), user_attrs={"paper": True})
     while len(done) < trials:
-        number = len(study.get_trials(deepcopy=False))
-        study.sampler = _sampler(sampler, trial_seed(seed, name, mode, number))
+        # seeded by the finished trials (not all trials: a failed one must not shift the seeds)
+        study.sampler = _sampler(sampler, trial_seed(seed, name, mode, len(done)))
         study.optimize(obj, n_trials=1, catch=())
         done = finished()
         if progress:
@@ -424,12 +483,16 @@ def tune(names: list[str], *, out: str | os.PathLike = "results/tune", storage: 
     _check(names, trials, duration, sampler, workers, modes)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    shared = storage is not None
+    if shared:
+        check_storage_url(storage)
     storage = storage or f"sqlite:///{(out / 'tune.db').resolve()}"
     suite = training_suite(seed, duration) if suite is None else suite
     jobs = [{"name": n, "mode": m, "storage": storage, "trials": trials, "suite": suite, "seed": seed,
-             "sampler": sampler, "rungs": tuple(rungs), "progress": progress} for m in modes for n in names]
+             "sampler": sampler, "rungs": tuple(rungs), "progress": progress, "shared": shared}
+            for m in modes for n in names]
     # create the schema once, before the workers race for it
-    optuna.storages.RDBStorage(storage) if not storage.startswith("sqlite:") else _storage(storage)
+    _storage(storage)
     t0 = time.perf_counter()
     if workers > 1 and len(jobs) > 1:
         from concurrent.futures import ProcessPoolExecutor
@@ -607,6 +670,8 @@ def main(args: argparse.Namespace) -> int:
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     modes = tuple(m.strip() for m in args.actuator_limits.split(",") if m.strip())
     _check(names, args.trials, args.duration, args.sampler, args.workers, modes)
+    if args.storage is not None:
+        check_storage_url(args.storage)
     with output_lock(out):
         result = tune(names, out=out, storage=args.storage, trials=args.trials, duration=args.duration, seed=args.seed,
                       sampler=args.sampler, workers=args.workers, modes=modes, progress=args.progress)

@@ -115,6 +115,24 @@ def test_trial_0_is_the_paper_set_and_a_study_is_deterministic_and_resumes(tmp_p
     assert other["trials"][1]["params"] != a["trials"][1]["params"]
 
 
+def test_a_trial_left_running_by_an_interruption_does_not_shift_the_seeds(tmp_path):
+    # An interrupted run leaves a RUNNING trial; the next run fails it.  The draws after it must
+    # be those of an uninterrupted run: trials are seeded by the number of finished trials
+    # (benchmarks/tune.py, "Sampler"), not by the number of trials in the storage.
+    import optuna
+
+    suite = _tiny_suite()
+    url = f"sqlite:///{tmp_path / 'i.db'}"
+    tune.run_study("ctc", "generous", storage=url, trials=2, suite=suite, rungs=(1,), seed=3)
+    optuna.load_study(study_name="ctc-generous", storage=url).ask()  # the interrupted trial
+    resumed = tune.run_study("ctc", "generous", storage=url, trials=4, suite=suite, rungs=(1,), seed=3)
+    plain = tune.run_study("ctc", "generous", storage=f"sqlite:///{tmp_path / 'u.db'}", trials=4, suite=suite,
+                           rungs=(1,), seed=3)
+    finished = [t for t in resumed["trials"] if t["state"] != "FAIL"]
+    assert [t["state"] for t in resumed["trials"]].count("FAIL") == 1
+    assert [t["params"] for t in finished] == [t["params"] for t in plain["trials"]]
+
+
 def test_a_diverging_candidate_is_pruned_by_the_hard_rule(tmp_path, monkeypatch):
     import optuna
 
