@@ -408,6 +408,12 @@ def _run_paper(
         jsons = [resolve_policy_path(p).with_suffix(".json") for p in trained]
         curve = plot_training_curves(jsons, out / "figures" / "rl_training_curves.png")
         figure_files.setdefault("rl", []).append(str(Path(curve).relative_to(out)))
+    # -- issue 15: tracking against chattering of the committed tune's trials (benchmarks/tune_pareto.json)
+    from .tune import PARETO_PATH, pareto_figure
+
+    if figures and PARETO_PATH.exists():
+        pareto_figure(json.loads(PARETO_PATH.read_text()), out / "figures" / "tune_pareto.png")
+        figure_files["tune"] = ["figures/tune_pareto.png"]
     meta["figures"] = figure_files
     meta["wall_s_total"] = float(time.perf_counter() - t_start)
 

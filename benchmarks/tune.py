@@ -69,7 +69,10 @@ Result
     which ``make_controller(name, env, params="tuned" | "tuned_puma")`` loads): each
     controller's best complete trial per mode, and ``_meta`` per set and controller (sampler,
     trials, seed, the suite, the objective, wall time, versions).  ``<out>/trials.json``: every
-    trial's per-scenario scores; ``<out>/pareto.png``: tracking against chattering.
+    trial's per-scenario scores; ``<out>/pareto.json`` (:func:`pareto_points`: tracking and
+    chattering of every complete trial, small enough to commit: ``--pareto-file
+    benchmarks/tune_pareto.json``, from which ``puma560 paper`` draws the figure) and
+    ``<out>/pareto.png`` (:func:`pareto_figure`).
 """
 
 from __future__ import annotations
@@ -89,7 +92,8 @@ import numpy as np
 HELP = "Optuna gain search of every controller (one study per controller and actuator mode) on a stratified fault suite"
 
 __all__ = ["SEARCH_SPACE", "STRATA", "RUNGS", "ACTUATOR_MODES", "SET_NAMES", "training_suite", "suite_scenarios",
-           "paper_values", "score_scenarios", "objective", "run_study", "tune", "pareto_figure", "trial_seed",
+           "paper_values", "score_scenarios", "objective", "run_study", "tune", "pareto_points", "pareto_figure",
+           "PARETO_PATH", "trial_seed",
            "add_arguments", "main"]
 
 #: controller -> {parameter: (low, high)}, each searched log-uniformly.  Mostly [x/10, 10x]
@@ -544,8 +548,9 @@ def tune(names: list[str], *, out: str | os.PathLike = "results/tune", storage: 
             "search_space": {k: list(v) for k, v in SEARCH_SPACE[name].items()}, "wall_s": s["wall_s"],
             "suite": [x["name"] for x in suite]}
     result["_meta"] = {**common, "sets": meta}
+    atomic_write_json(out / "pareto.json", pareto_points(summaries))
     try:
-        pareto_figure(summaries, out / "pareto.png")
+        pareto_figure(pareto_points(summaries), out / "pareto.png")
     except Exception as exc:  # pragma: no cover - a figure must not lose a finished tune
         import logging
 
@@ -585,28 +590,49 @@ def merge_params(path: str | os.PathLike, result: dict[str, Any]) -> dict[str, A
     return merged
 
 
-def pareto_figure(summaries: list[dict[str, Any]], path: str | os.PathLike) -> Path:
-    """Tracking (mean worst-joint RMSE, rad) against chattering (mean c) of every complete trial,
-    one panel per actuator mode, one colour per controller; each controller's Pareto front is a line."""
+#: The committed tracking/chattering points of the tune behind ``controllers/tuned_params.json``
+#: (``puma560 tune --pareto-file``); ``puma560 paper`` draws its Pareto figure from it.
+PARETO_PATH = Path(__file__).resolve().parent / "tune_pareto.json"
+
+
+def pareto_points(summaries: list[dict[str, Any]], old: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``{"studies": {study: [[trial, tracking, chattering], ...]}}`` of every complete trial:
+    tracking = the mean over the suite of the worst-joint RMSE (rad), chattering = the mean of
+    ``c`` (module docstring).  Studies of ``old`` that ``summaries`` lacks are kept (a merge)."""
+    studies = dict((old or {}).get("studies", {}))
+    for s in summaries:
+        studies[s["study"]] = [[t["number"], float(np.mean([c["rmse"] for c in t["scores"]])),
+                                float(np.mean([c["chatter"] for c in t["scores"]]))]
+                               for t in s["trials"] if t["state"] == "COMPLETE" and t["scores"]]
+    return {"about": "complete trials of puma560 tune: [trial, mean worst-joint RMSE (rad), mean chattering "
+                     "(max_j mean |dtau_j| per step / rated torque)] (benchmarks/tune.py: pareto_points)",
+            "studies": dict(sorted(studies.items()))}
+
+
+def pareto_figure(points: dict[str, Any], path: str | os.PathLike) -> Path:
+    """Tracking (mean worst-joint RMSE, rad) against chattering (mean c) of every complete trial
+    (:func:`pareto_points`), one panel per actuator mode, one colour per controller; each
+    controller's Pareto front (no other trial is better in both) is a line."""
     from matplotlib.figure import Figure
 
     from .io import atomic_savefig
 
-    modes = sorted({s["study"].rsplit("-", 1)[1] for s in summaries})
+    studies = points["studies"]
+    modes = [m for m in ACTUATOR_MODES if any(k.endswith(f"-{m}") for k in studies)]
     fig = Figure(figsize=(6 * len(modes), 4.5), layout="constrained")
     axes = fig.subplots(1, len(modes), squeeze=False)[0]
+    names = list(SEARCH_SPACE)
     for ax, mode in zip(axes, modes):
-        for i, s in enumerate(x for x in summaries if x["study"].endswith(f"-{mode}")):
-            pts = np.array([(np.mean([c["rmse"] for c in t["scores"]]), np.mean([c["chatter"] for c in t["scores"]]))
-                            for t in s["trials"] if t["state"] == "COMPLETE" and t["scores"]])
-            if not len(pts):
+        for key, rows in studies.items():
+            name, m = key.rsplit("-", 1)
+            if m != mode or not rows:
                 continue
-            col = f"C{i}"
+            pts = np.array(rows, dtype=float)[:, 1:]
+            col = f"C{names.index(name) % 10}" if name in names else "k"
             ax.scatter(pts[:, 1], pts[:, 0], s=8, color=col, alpha=0.4)
-            front = pts[np.argsort(pts[:, 1])]
-            keep = [p for k, p in enumerate(front) if p[0] <= np.min(front[: k + 1, 0])]
-            keep = np.array(keep)
-            ax.plot(keep[:, 1], keep[:, 0], color=col, lw=1.2, label=s["study"].rsplit("-", 1)[0])
+            front = pts[np.argsort(pts[:, 1], kind="stable")]
+            keep = np.array([p for k, p in enumerate(front) if p[0] <= np.min(front[: k + 1, 0])])
+            ax.plot(keep[:, 1], keep[:, 0], color=col, lw=1.2, label=name)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("chattering: max_j mean |Δτ_j| per step / rated torque")
@@ -657,6 +683,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--storage", default=None, help="Optuna storage URL (default: sqlite:///<out>/tune.db)")
     parser.add_argument("--params-file", default=None,
                         help="also write the parameter file here (e.g. controllers/tuned_params.json)")
+    parser.add_argument("--pareto-file", default=None,
+                        help="also merge the trials' tracking/chattering points into this file "
+                             "(e.g. benchmarks/tune_pareto.json, which puma560 paper draws)")
     from .cli import add_progress_argument
 
     add_progress_argument(parser, default=True)
@@ -667,6 +696,7 @@ def main(args: argparse.Namespace) -> int:
 
     out = check_out_dir(args.out)  # first: before any episode runs
     params_file = check_out_file(args.params_file, "--params-file") if args.params_file else None
+    pareto_file = check_out_file(args.pareto_file, "--pareto-file") if args.pareto_file else None
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     modes = tuple(m.strip() for m in args.actuator_limits.split(",") if m.strip())
     _check(names, args.trials, args.duration, args.sampler, args.workers, modes)
@@ -678,6 +708,9 @@ def main(args: argparse.Namespace) -> int:
         atomic_write_json(out / "tuned_params.json", result)
         if params_file is not None:
             atomic_write_json(params_file, merge_params(params_file, result))
+        if pareto_file is not None:
+            old = json.loads(pareto_file.read_text()) if pareto_file.exists() else None
+            atomic_write_json(pareto_file, pareto_points(json.loads((out / "trials.json").read_text())["studies"], old))
     import logging
 
     log = logging.getLogger(__name__)

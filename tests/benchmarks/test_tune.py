@@ -303,3 +303,19 @@ def test_parameter_files_of_separate_tunes_merge_only_for_the_same_procedure(tmp
     assert set(m["_meta"]["sets"]) == {"tuned", "tuned_puma"} and m["_meta"]["wall_s_runs"] == [5.0, 7.0]
     b["_meta"]["seed"] = 2  # another procedure: not merged
     assert "ctc" not in tune.merge_params(path, b)
+
+
+def test_pareto_points_merge_and_figure(tmp_path):
+    def study(name, rows):
+        return {"study": name, "trials": [{"number": k, "state": st, "scores": sc} for k, st, sc in rows]}
+
+    sc = [{"rmse": 0.1, "chatter": 0.01}, {"rmse": 0.3, "chatter": 0.03}]
+    a = study("pid-generous", [(0, "COMPLETE", sc), (1, "PRUNED", sc[:1]), (2, "COMPLETE", sc[:1])])
+    pts = tune.pareto_points([a])
+    # the mean over the scored scenarios of r and c, complete trials only
+    assert pts["studies"] == {"pid-generous": [[0, pytest.approx(0.2), pytest.approx(0.02)], [2, 0.1, 0.01]]}
+    b = study("pid-puma", [(0, "COMPLETE", sc)])
+    merged = tune.pareto_points([b], old=pts)
+    assert list(merged["studies"]) == ["pid-generous", "pid-puma"]
+    assert tune.pareto_points([study("pid-generous", [])], old=merged)["studies"]["pid-generous"] == []
+    assert tune.pareto_figure(merged, tmp_path / "p.png").stat().st_size > 0
