@@ -84,3 +84,25 @@ def test_paper_writes_the_table_of_its_rows(tmp_path):
     shutil.copy(R.README_PATH, readme)
     R.update(out / "metrics.json", snapshot_path=tmp_path / "s.json", readme_path=readme)
     assert R.readme_region(readme.read_text()) == table.rstrip("\n")
+
+
+def test_readme_tuning_tables_equal_the_committed_files():
+    # the README's tune and validation tables are rendered from controllers/tuned_params.json and
+    # benchmarks/validation_summary.json (python -m puma560.benchmarks.readme_results --tuning)
+    import json
+
+    from puma560.benchmarks import readme_results as rr
+    from puma560.benchmarks.validate import SUMMARY_PATH
+    from puma560.controllers import TUNED_PARAMS_PATH
+
+    text = rr.README_PATH.read_text()
+    expected = rr.render_tuning(json.loads(TUNED_PARAMS_PATH.read_text()), json.loads(SUMMARY_PATH.read_text()))
+    assert rr.readme_region(text, rr.TUNING_BEGIN, rr.TUNING_END) == expected
+
+
+def test_tuned_values_mark_the_edges_of_the_search_range():
+    from puma560.benchmarks.readme_results import _tuned_values
+
+    # range [1, 100]: 2.5 % of the log-range is a factor 100**0.025 = 1.122 from an edge
+    assert _tuned_values({"a": 1.1, "b": 10.0, "c": 90.0, "d": 80.0}, {"a": [1, 100], "b": [1, 100], "c": [1, 100],
+                                                                      "d": [1, 100]}) == "a 1.1*, b 10, c 90*, d 80"
