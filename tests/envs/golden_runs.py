@@ -1,6 +1,17 @@
-"""Golden closed-loop runs of ``puma560 run``: SHA-256 of the saved trajectory (every
-array of the ``.npz``, and its metadata without the wall time) for several configurations, recorded with the code of main at
-dc07dac (before the effect kernel).  Slow (about a minute): run by hand,
+"""Golden closed-loop runs of ``puma560 run``: for several configurations, the SHA-256 of the
+saved trajectory (every array of the ``.npz``, and its metadata without the wall time) and a
+fingerprint of its numbers (per array: the sum and the sum of magnitudes).  The hashes were
+recorded with the code of main at dc07dac (before the effect kernel);
+``tests/envs/test_golden_runs.py`` runs this (slow, about a minute).
+
+A run passes when its hash is a recorded one (bit-identical), or else when its fingerprint
+agrees with the recorded one to 1e-9 relative.  Why both: ``scenario_seed3_nftsmc``'s hash,
+recorded on an earlier machine, is not reproduced on this AMD EPYC one, neither by the code of
+the commit that recorded it (ad35a0a) nor by main's, which give the same arrays here; its hash
+of this machine is recorded beside it.  The likely cause is the CPU: NumPy's vectorised
+``power`` (NFTSMC's ``|x|**a``, used by no other law of the five) has CPU-specific SIMD paths
+(e.g. with and without AVX-512) that may round the last bit differently.  The fingerprints were
+recorded on this machine.
 
     .venv/bin/python tests/envs/golden_runs.py           # compare with golden_runs.json
     .venv/bin/python tests/envs/golden_runs.py --record  # only when a change is intended
@@ -44,13 +55,15 @@ RUNS = {
 }
 
 
-def run_hash(args: list[str]) -> str:
+def run_digest(args: list[str]) -> tuple[str, dict[str, list[float]]]:
+    """The hash and the fingerprint of the trajectory that ``puma560 run args`` saves."""
     exe = Path(sys.executable).with_name("puma560")
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "traj.npz"
         subprocess.run([str(exe), "run", *args, "--no-progress", "--save-trajectory", str(path)], check=True,
                        stdout=subprocess.DEVNULL)
         h = hashlib.sha256()
+        prints = {}
         with np.load(path, allow_pickle=False) as z:
             for key in sorted(z.files):
                 a = z[key]
@@ -58,17 +71,37 @@ def run_hash(args: list[str]) -> str:
                     meta = json.loads(str(a))
                     meta.pop("wall_s", None)
                     a = np.array(json.dumps(meta, sort_keys=True))
+                elif a.dtype.kind in "fc":
+                    prints[key] = [float(np.nansum(a)), float(np.nansum(np.abs(a)))]
                 h.update(key.encode() + a.dtype.str.encode() + a.tobytes())
-        return h.hexdigest()
+        return h.hexdigest(), prints
+
+
+def run_hash(args: list[str]) -> str:
+    return run_digest(args)[0]
+
+
+def compare(name: str, digest: tuple[str, dict[str, list[float]]], golden: dict, rtol: float = 1e-9) -> str:
+    """"bit-identical", "within 1e-9" or a description of the difference."""
+    h, prints = digest
+    if h in golden["hashes"][name]:
+        return "bit-identical"
+    ref = golden["fingerprints"][name]
+    if set(ref) != set(prints):
+        return f"arrays differ: {sorted(set(ref) ^ set(prints))}"
+    bad = [k for k in ref if not np.allclose(prints[k], ref[k], rtol=rtol, atol=1e-300)]
+    return f"within {rtol:g}" if not bad else f"numbers differ beyond {rtol:g} in {bad}"
 
 
 if __name__ == "__main__":
-    hashes = {name: run_hash(args) for name, args in RUNS.items()}
+    digests = {name: run_digest(args) for name, args in RUNS.items()}
     if "--record" in sys.argv:
-        GOLDEN.write_text(json.dumps(hashes, indent=1, sort_keys=True) + "\n")
-        print(f"recorded {len(hashes)} runs in {GOLDEN}")
+        GOLDEN.write_text(json.dumps({"hashes": {k: [d[0]] for k, d in digests.items()},
+                                      "fingerprints": {k: d[1] for k, d in digests.items()}},
+                                     indent=1, sort_keys=True) + "\n")
+        print(f"recorded {len(digests)} runs in {GOLDEN}")
     else:
         golden = json.loads(GOLDEN.read_text())
-        bad = [k for k in golden if hashes.get(k) != golden[k]]
-        print("differ:", bad or "none")
-        sys.exit(1 if bad else 0)
+        verdicts = {k: compare(k, digests[k], golden) for k in golden["hashes"]}
+        print(json.dumps(verdicts, indent=1))
+        sys.exit(0 if all(v in ("bit-identical", "within 1e-09") for v in verdicts.values()) else 1)
