@@ -1,15 +1,18 @@
-"""Discrete low-pass filters, batched over envs and joints.
+"""Discrete low-pass filters.
 
-* :class:`ButterworthLowPass` -- the Butterworth LPF ``H_L(s)`` of (25) that gives the FLS
+* :func:`butterworth_step` -- one sample of the Butterworth LPF ``H_L(s)`` of (25) that gives the FLS
   input ``u_f ≈ u``.  The paper takes its parameters from [62], which is not available;
   we use a **second-order** Butterworth with cut-off **20 Hz** by default (two decades
   above the 0.1 Hz reference (70), well below the 500 Hz Nyquist frequency at 1 kHz), so
   ``u_f`` follows the torque but not the switching chatter.  Discretised by the bilinear
   (Tustin) transform with the cut-off pre-warped.  To avoid the algebraic loop (25) is
   there for, the controller uses the output *before* the current ``u`` is fed in, i.e.
-  ``u_f[k]`` is the filter output for ``u[0..k-1]`` (one-sample delay).
-* :class:`FirstOrderLowPass` -- ``τ ẏ = x − y`` discretised exactly under a zero-order hold
-  (``y ← y + (1 − e^{−dt/τ})(x − y)``); used for ``w_eq`` in (49).
+  ``u_f[k]`` is the filter output for ``u[0..k-1]`` (one-sample delay).  Compiled, one
+  joint's sample (:mod:`controllers.compiled` composes it).
+* :func:`first_order_step` -- ``τ ẏ = x − y`` discretised exactly under a zero-order hold,
+  ``y ← y + α (x − y)`` with ``α = 1 − e^{−dt/τ}`` (:func:`first_order_alpha`); compiled, for
+  ``w_eq`` in (49).  :class:`FirstOrderLowPass` is the same filter on arrays (the velocity
+  estimator of :mod:`controllers.differentiators`).
 """
 
 from __future__ import annotations
@@ -18,7 +21,10 @@ import math
 
 import numpy as np
 
-__all__ = ["ButterworthLowPass", "FirstOrderLowPass", "butterworth2_coefficients"]
+from ._compile import jit
+
+__all__ = ["FirstOrderLowPass", "butterworth2_coefficients", "butterworth_step", "first_order_alpha",
+           "first_order_step"]
 
 
 def butterworth2_coefficients(cutoff_hz: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -37,49 +43,34 @@ def butterworth2_coefficients(cutoff_hz: float, dt: float) -> tuple[np.ndarray, 
     return b, a
 
 
-class ButterworthLowPass:
-    """2nd-order Butterworth LPF on arrays of shape ``shape`` (e.g. ``(n_envs, n)``).
+@jit
+def butterworth_step(x, z1, z2, b0, b1, b2, a1, a2):
+    """One sample of the filter ``(b, a)`` of :func:`butterworth2_coefficients` (``a0 = 1``),
+    direct form II transposed: returns ``(y, z1, z2)``, the output for input ``x`` and the new
+    state.  ``y = b0 x + z1``, ``z1 ← b1 x − a1 y + z2``, ``z2 ← b2 x − a2 y``."""
+    y = b0 * x + z1
+    return y, b1 * x - a1 * y + z2, b2 * x - a2 * y
 
-    Direct form II transposed.  :attr:`output` is the last output.
-    """
 
-    order = 2
+def first_order_alpha(time_constant_s: float, dt: float) -> float:
+    """``α = 1 − e^{−dt/τ}`` of the exact ZOH discretisation of ``τ ẏ = x − y``."""
+    if not (np.isfinite(time_constant_s) and time_constant_s > 0):
+        raise ValueError(f"time_constant_s must be > 0, found {time_constant_s!r}")
+    return 1.0 - math.exp(-dt / float(time_constant_s))
 
-    def __init__(self, cutoff_hz: float, dt: float, shape: tuple[int, ...]):
-        self.cutoff_hz = float(cutoff_hz)
-        self.b, self.a = butterworth2_coefficients(self.cutoff_hz, dt)
-        self.z1 = np.zeros(shape)
-        self.z2 = np.zeros(shape)
-        self.output = np.zeros(shape)
 
-    def reset(self, mask: np.ndarray, value: float | np.ndarray = 0.0) -> None:
-        """Set the envs in ``mask`` to the steady state of a constant input ``value``."""
-        b, a = self.b, self.a
-        v = np.broadcast_to(np.asarray(value, dtype=np.float64), self.z1.shape)[mask]
-        self.output[mask] = v
-        self.z1[mask] = (1.0 - b[0]) * v
-        self.z2[mask] = (b[2] - a[2]) * v
-
-    def step(self, x: np.ndarray) -> np.ndarray:
-        """Feed ``x`` (one sample); returns (and stores in :attr:`output`) the new output."""
-        b, a = self.b, self.a
-        y = self.output
-        np.multiply(b[0], x, out=y)
-        y += self.z1
-        # z1 <- b1 x - a1 y + z2 ; z2 <- b2 x - a2 y
-        self.z1[...] = b[1] * x - a[1] * y + self.z2
-        self.z2[...] = b[2] * x - a[2] * y
-        return y
+@jit
+def first_order_step(y, x, alpha):
+    """``y + α (x − y)``: one sample of ``τ ẏ = x − y`` (:func:`first_order_alpha`)."""
+    return y + alpha * (x - y)
 
 
 class FirstOrderLowPass:
     """``τ ẏ = x − y``, exact ZOH discretisation, on arrays of shape ``shape``."""
 
     def __init__(self, time_constant_s: float, dt: float, shape: tuple[int, ...]):
-        if not (np.isfinite(time_constant_s) and time_constant_s > 0):
-            raise ValueError(f"time_constant_s must be > 0, found {time_constant_s!r}")
+        self.alpha = first_order_alpha(time_constant_s, dt)
         self.time_constant_s = float(time_constant_s)
-        self.alpha = 1.0 - math.exp(-dt / self.time_constant_s)
         self.output = np.zeros(shape)
 
     def reset(self, mask: np.ndarray, value: float | np.ndarray = 0.0) -> None:

@@ -51,9 +51,7 @@ from typing import ClassVar
 import numpy as np
 
 from .base import ANTI_WINDUP, ParamSpec
-from .compiled import FamilyKernel
-from .filters import ButterworthLowPass
-from .fuzzy import INPUT_SCALINGS, FuzzyApproximator, input_scaling
+from .fuzzy import INPUT_SCALINGS, weights_as_rules
 from .ismc import ISMC
 
 __all__ = ["FISMC"]
@@ -83,30 +81,6 @@ class FISMC(ISMC):
     }
     SIGNALS: ClassVar[tuple[str, ...]] = ISMC.SIGNALS + ("fls_output", "u_f", "u_fls")
     USE_FLS: ClassVar[bool] = True
-    #: whether the switching term is the super-twisting law (48)–(49) (AFISMC-DO)
-    SUPER_TWISTING: ClassVar[bool] = False
-    #: Run the step compiled (:mod:`controllers.compiled`, the default) or as the numpy
-    #: composition of the pieces (the readable reference, ~8x slower).  Read when the
-    #: state is allocated: set it before the first ``predict`` or call :meth:`reset`.
-    compiled: bool = True
-
-    def _allocate(self, batch: int) -> None:
-        self._kernel = FamilyKernel(self, batch) if self.compiled else None
-        if self._kernel is None:
-            super()._allocate(batch)
-
-    def _reset_envs(self, mask) -> None:
-        if self._kernel is None:
-            super()._reset_envs(mask)
-        else:
-            self._kernel.reset(mask)
-
-    def _act(self, obs):
-        if self._kernel is None:
-            return super()._act(obs)
-        u = self._kernel.step(obs)
-        self._signals = self._kernel.signals
-        return u
 
     def _check_params(self, p) -> None:
         super()._check_params(p)
@@ -116,41 +90,14 @@ class FISMC(ISMC):
                 f"found {p['u_filter_cutoff_hz']}"
             )
 
-    def _make_parts(self, batch: int) -> None:
-        super()._make_parts(batch)
-        p = self.params
-        self.fls = FuzzyApproximator(p["Gamma"], p["gamma"], self.dt, batch, self.n)
-        self.u_filter = ButterworthLowPass(p["u_filter_cutoff_hz"], self.dt, (batch, self.n))
-        self._Z = np.zeros((batch, self.n, 3))
-        self._z_offset, self._z_gain = input_scaling(p["fls_input_scaling"], self.n)
-        self._scaled = p["fls_input_scaling"] != "paper"
-
-    def _reset_parts(self, mask) -> None:
-        super()._reset_parts(mask)
-        self.fls.reset(mask)
-        self.u_filter.reset(mask, 0.0)
-
-    def _fls(self, q, qd):
-        Z = self._Z
-        Z[..., 0] = q
-        Z[..., 1] = qd
-        Z[..., 2] = self.u_filter.output  # u_f: filter of u[0..k-1] (no algebraic loop)
-        if self._scaled:  # the "normalised" reading: z = (Z − c) 7 / h
-            return self.fls.output((Z - self._z_offset) * self._z_gain)
-        return self.fls.output(Z)
-
     def _switch_gain(self) -> np.ndarray:
         """``ϑ + ν`` of (30), per joint."""
         return self.params["vartheta"] + self.params["nu"]
 
-    def _advance_parts(self, *, sigma, e2, u, a_total, excess) -> None:
-        super()._advance_parts(sigma=sigma, e2=e2, u=u, a_total=a_total, excess=excess)
-        if excess is not None:  # conditional integration of (60): drop the drive that deepens a saturation
-            e2 = np.where(e2 * excess < 0.0, 0.0, e2)
-        self.fls.update(e2)  # (60)
-        self.u_filter.step(u)  # (25), of the applied sat(u) under the anti-windup
-
-    def _extra_signals(self, fls, dhat) -> None:
-        super()._extra_signals(fls, dhat)
-        self._signals["fls_output"] = fls
-        self._signals["u_f"] = self._Z[..., 2]
+    @property
+    def fls_weights(self) -> np.ndarray | None:
+        """The FLS weights ``Ŵ`` after the last step, ``(n_envs, n, 729)`` in rule order
+        ``81 a + 9 b + c`` (:mod:`controllers.fuzzy`; a copy), or None before the first ``predict``."""
+        if self._batch == 0:
+            return None
+        return weights_as_rules(self._kernel.V)

@@ -13,14 +13,22 @@ Choices: (42)'s integral is printed ``∫_{i=0}^{n}``; we read it as ``∫₀ᵗ
 nominal model and ``Ŵ``.  ``p(0) = −K_o s(0)`` so ``Δ̂(0) = 0``.  ``u`` in ``Γ̂`` is exactly
 ``M(a0 − v) + C q̇ + G``, so ``Λu + f = a0 − v`` is computed without a matrix inverse.
 
-Parameters: those of FISMC without ``vartheta``, plus
+Parameters (those of FISMC with ``K_o`` and ``eps_bar`` in place of ``vartheta``):
 
-=========  ===============  ==========================================================
-name       default          meaning
-=========  ===============  ==========================================================
-K_o        diag(5, 5, 5)    DO gain (34), symmetric, λmin(K_o) > 1/2 (40), 1/s
-eps_bar    1                ε̄, bound on the DO error (45), rad/s² (our choice)
-=========  ===============  ==========================================================
+=========================  ===============  ==========================================
+name                       default          meaning
+=========================  ===============  ==========================================
+lam, K1, K2                5, 3, 3          as ISMC
+K_o                        diag(5, 5, 5)    DO gain (34), symmetric, λmin(K_o) > 1/2
+                                            (40), 1/s
+eps_bar                    1                ε̄, bound on the DO error (45), rad/s²
+                                            (our choice)
+nu                         0.1              ν of (45), rad/s²
+Gamma, gamma               2, 1             Γ_i and γ of the FLS law (60), as FISMC
+u_filter_cutoff_hz         20               Butterworth H_L of (25), Hz, as FISMC
+fls_input_scaling          "paper"          reading of Z, as FISMC
+anti_windup                True             anti-windup under saturation (below)
+=========================  ===============  ==========================================
 
 Anti-windup (``anti_windup=True``): as FISMC, and the DO (34) is fed the applied torque,
 ``Γ̂ = Λ sat(u) + f + Ŵᵀψ(Z) + λė − ẍ_d``.  Fed the command ``u`` instead, the DO takes the
@@ -41,7 +49,7 @@ import numpy as np
 from .base import ParamSpec
 from .fismc import _FLS_PARAMS, FISMC
 from .ismc import ISMC
-from .observer import DisturbanceObserver, check_observer_gain
+from .observer import check_observer_gain
 
 __all__ = ["FISMCDO"]
 
@@ -66,25 +74,6 @@ class FISMCDO(FISMC):
         super()._check_params(p)
         check_observer_gain(p["K_o"])
 
-    def _make_parts(self, batch: int) -> None:
-        super()._make_parts(batch)
-        self.observer = DisturbanceObserver(self.params["K_o"], self.dt, batch)
-
-    def _start_parts(self, mask, s) -> None:
-        super()._start_parts(mask, s)
-        self.observer.reset(mask, s)
-
-    def _disturbance(self, s):
-        return self.observer.estimate(s)  # (34)
-
     def _switch_gain(self) -> np.ndarray:
         """``ε̄ + ν`` of (45), per joint."""
         return self.params["eps_bar"] + self.params["nu"]
-
-    def _advance_parts(self, *, sigma, e2, u, a_total, excess) -> None:
-        super()._advance_parts(sigma=sigma, e2=e2, u=u, a_total=a_total, excess=excess)
-        self.observer.update(a_total)  # ṗ = −K_o(Γ̂ + Δ̂) (34)
-
-    def _extra_signals(self, fls, dhat) -> None:
-        super()._extra_signals(fls, dhat)
-        self._signals["disturbance_estimate"] = dhat

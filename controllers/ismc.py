@@ -1,7 +1,8 @@
 """ISMC: integral sliding mode control of Section III, (16)–(21).
 
-Also the common machinery of the ISMC family (FISMC → FISMC-DO → AFISMC-DO, which
-subclass :class:`ISMC` the way Sections III–IV build on each other).
+Also the base of the ISMC family (FISMC → FISMC-DO → AFISMC-DO, which subclass
+:class:`ISMC` the way Sections III–IV build on each other, each a configuration of the same
+compiled step).
 
 Equations (``e = q − q_d``; ``Λ = M⁻¹``, ``f = M⁻¹(−C q̇ − G)``, so ``Λ⁻¹(·) = M(·)``)::
 
@@ -17,7 +18,9 @@ and DO terms, ``e1 = e``, ``α1 = −K1 e1 + q̇_d`` (54), ``e2 = q̇ − α1`` 
 
 which gives the nominal error dynamics ``ë + (K1 + K2) ė + (I + K2 K1) e = 0``.
 
-Implementation notes (exact algebra, not approximations):
+Implementation.  The step is compiled (:func:`controllers.compiled.family_step`), the one
+step of the family: ISMC is it without the FLS and the DO; FISMC, FISMC-DO and AFISMC-DO add
+their compiled pieces.  Exact algebra, not approximations:
 
 * ``u0 = M a0 + (C q̇ + G)`` with ``a0 = α̇1 − e1 − K2 e2``; no matrix inverse is needed.
 * the integrand of (18) is ``Λu0 + f + λė − ẍ_d = a0 + λė − ẍ_d``; it is accumulated by
@@ -67,12 +70,17 @@ from typing import ClassVar
 import numpy as np
 
 from .base import ANTI_WINDUP, Controller, ParamSpec
+from .compiled import FamilyKernel
 
 __all__ = ["ISMC"]
 
 
 class ISMC(Controller):
     """Integral sliding mode control (16)–(21) with the backstepping nominal law.
+
+    The step is the compiled one of the family (:func:`controllers.compiled.family_step`)
+    without FLS and DO; FISMC, FISMC-DO and AFISMC-DO are configurations of the same step
+    (``USE_FLS``, ``USE_DO``, ``SUPER_TWISTING`` and :meth:`_switch_gain`).
 
     Examples
     --------
@@ -93,99 +101,24 @@ class ISMC(Controller):
         "anti_windup": ANTI_WINDUP,
     }
     SIGNALS: ClassVar[tuple[str, ...]] = ("sigma", "s", "u0", "us", "u_nominal", "u_switching")
+    #: the FLS (24), (60) and its Butterworth input (25) (FISMC and on)
     USE_FLS: ClassVar[bool] = False
+    #: the disturbance observer (34) (FISMC-DO and on)
     USE_DO: ClassVar[bool] = False
-
-    # -- state --------------------------------------------------------------------
-    def _allocate(self, batch: int) -> None:
-        n = self.n
-        self._M = np.zeros((batch, n, n))
-        self._b = np.zeros((batch, n))
-        self._s0 = np.zeros((batch, n))
-        self._integral = np.zeros((batch, n))
-        self._fresh = np.ones(batch, dtype=bool)
-        self._zeros = np.zeros((batch, n))
-        self._make_parts(batch)
-
-    def _make_parts(self, batch: int) -> None:
-        """Build the FLS / DO / switching pieces (subclasses extend)."""
-
-    def _reset_envs(self, mask: np.ndarray) -> None:
-        self._fresh[mask] = True
-        self._integral[mask] = 0.0
-        self._reset_parts(mask)
-
-    def _reset_parts(self, mask: np.ndarray) -> None:
-        """Reset the pieces that do not need ``s(0)``."""
-
-    def _start_parts(self, mask: np.ndarray, s: np.ndarray) -> None:
-        """Initialise pieces that need the first ``s`` (the DO's ``p(0)``)."""
-
-    # -- hooks -------------------------------------------------------------------------
-    def _fls(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """``Ŵᵀψ(Z)`` (acceleration, ``(batch, n)``); 0 without FLS."""
-        return self._zeros
-
-    def _disturbance(self, s: np.ndarray) -> np.ndarray:
-        """``Δ̂`` (acceleration); 0 without DO."""
-        return self._zeros
+    #: the switching term is the super-twisting law (48)–(49) (AFISMC-DO), else ``_switch_gain() sign σ``
+    SUPER_TWISTING: ClassVar[bool] = False
 
     def _switch_gain(self) -> np.ndarray:
         """``ρ + ν`` of (21), per joint (the gain of ``sign σ`` in the switching term)."""
         return self.params["rho"] + self.params["nu"]
 
-    def _switching(self, sigma: np.ndarray) -> np.ndarray:
-        """``v`` with ``u_s = −M v``: ``_switch_gain() · sign σ``, (21) here, (30) in FISMC, (45) in FISMC-DO."""
-        return self._switch_gain() * np.sign(sigma)
+    def _allocate(self, batch: int) -> None:
+        self._kernel = FamilyKernel(self, batch)
 
-    def _advance_parts(self, *, sigma, e2, u, a_total, excess) -> None:
-        """Advance FLS / DO / switching states (subclasses); ``u`` is the applied ``sat(u)`` under
-        the anti-windup, ``excess`` = ``u − sat(u)`` or None (unsaturated or anti-windup off)."""
+    def _reset_envs(self, mask: np.ndarray) -> None:
+        self._kernel.reset(mask)
 
-    # -- the law -----------------------------------------------------------------------
-    def _compute(self, q, qd, q_d, qd_d, qdd_d):
-        p = self.params
-        lam, K1, K2 = p["lam"], p["K1"], p["K2"]
-        M, b = self.nominal.dynamics(q, qd, self._M, self._b)
-        e = q - q_d  # e1 (52)
-        ed = qd - qd_d
-        s = ed + lam * e  # (16)
-        if self._fresh.any():
-            mask = self._fresh
-            self._s0[mask] = s[mask]
-            self._start_parts(mask.copy(), s)
-            self._fresh[:] = False
-        fls = self._fls(q, qd)
-        dhat = self._disturbance(s)
-        e2 = ed + K1 * e  # e2 = q̇ − α1, α1 = −K1 e1 + q̇_d (52), (54)
-        a_nom = -K1 * ed + qdd_d - e - K2 * e2  # α̇1 − e1 − K2 e2
-        a0 = a_nom - fls - dhat  # Λu0 + f, from (59)
-        sigma = s - self._s0 - self._integral  # (18) / (27) / (42)
-        v = self._switching(sigma)  # u_s = −Λ⁻¹ v
-        u0 = np.einsum("bij,bj->bi", M, a0) + b
-        us = -np.einsum("bij,bj->bi", M, v)
-        u = u0 + us
-        # integrand Λu0 + Π = α̇1 − e1 − K2 e2 + λė − ẍ_d  (FLS and DO terms cancel)
-        integrand = a_nom + lam * ed - qdd_d
-        # Γ̂ + Δ̂ of (34) = Λu + f + Ŵᵀψ + λė − ẍ_d + Δ̂ = a_nom − v + λė − ẍ_d
-        a_total = a_nom - v + lam * ed - qdd_d
-        applied = u
-        excess = self._excess(u)
-        if excess is not None:  # anti-windup: the applied sat(u) in (42) and (34): + Λ(sat(u) − u)
-            corr = -np.linalg.solve(M, excess[..., None])[..., 0]
-            integrand = integrand + corr
-            a_total = a_total + corr
-            applied = np.clip(u, -self._limits, self._limits)
-        self._integral += self.dt * integrand
-        self._advance_parts(sigma=sigma, e2=e2, u=applied, a_total=a_total, excess=excess)
-        u_nominal = np.einsum("bij,bj->bi", M, a_nom) + b
-        self._signals = {"sigma": sigma, "s": s, "u0": u0, "us": us, "u_nominal": u_nominal, "u_switching": us}
-        if self.USE_FLS:
-            self._signals["u_fls"] = -np.einsum("bij,bj->bi", M, fls)
-        if self.USE_DO:
-            self._signals["u_do"] = -np.einsum("bij,bj->bi", M, dhat)
-        self._extra_signals(fls, dhat)
+    def _act(self, obs: np.ndarray) -> np.ndarray:
+        u = self._kernel.step(obs)
+        self._signals = self._kernel.signals
         return u
-
-    def _extra_signals(self, fls, dhat) -> None:
-        """Add subclass signals to ``self._signals``."""

@@ -27,7 +27,10 @@ with a constant matrix ``A``.  ``A`` is fitted by least squares on configuration
 sampled from the controller's own (possibly modified: ``payload_kg``, ``inertia_scale``)
 model, then checked at fresh random states; unless the fit reproduces ``mj_fullM`` and
 ``mj_rne`` to 1e-10 (relative) the fast path is disabled and the ``MjData`` loop is used.
-For a batch this is a few vectorised numpy operations instead of a loop of MuJoCo calls.
+For a batch this is a few vectorised numpy operations instead of a loop of MuJoCo calls
+(:meth:`NominalModel.fast`).  Compiled, one env at a time, it is :func:`regressor_dynamics`
+(the features by angle addition; the step of :mod:`controllers.compiled` calls it), with the
+arrays of :meth:`NominalModel.regressor_arrays`.
 
 Reference path (always used for ``active_joints=6``): per env one ``mj_kinematics +
 mj_comPos + mj_crb + mj_comVel + mj_rne`` (about 3 µs for the 3-joint arm), a loop over
@@ -36,10 +39,14 @@ envs on one ``MjData`` (:meth:`NominalModel.dynamics_reference`).
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
-__all__ = ["NominalModel"]
+from ._compile import jit
+
+__all__ = ["NominalModel", "regressor_dynamics"]
 
 #: Fitted regressors ``A`` by ``(n, payload_kg, inertia_scale)`` (the fit is deterministic;
 #: each instance still checks it against its own ``MjData``).
@@ -63,6 +70,46 @@ def _solve(G: np.ndarray, B: np.ndarray) -> np.ndarray:
         factors[k] = 0.0
         A -= factors[:, None] * A[k][None, :]
     return A[:, n:]
+
+
+@jit
+def regressor_dynamics(q, qd, ab, is_cos, A, mono_j, mono_k, xx, coef, Y, M, bias):
+    """``M(q)`` and ``C q̇ + G`` of one env from the exact regressor (module docstring), into
+    ``M`` ``(n, n)`` and ``bias`` ``(n,)``; ``xx``, ``coef``, ``Y`` are scratch.
+
+    ``ab``, ``is_cos``, ``A``, ``mono_j``, ``mono_k``: :meth:`NominalModel.regressor_arrays`.
+    The features ``cos/sin(a q2 + b q3)`` are formed by angle addition from ``e^{i q2}``,
+    ``e^{i q3}``; ``A`` ``(F, 7, n² + n)`` holds the regressor's nonzero rows (monomials
+    ``1, q̇_j q̇_k``).
+    """
+    c2, s2, c3, s3 = math.cos(q[1]), math.sin(q[1]), math.cos(q[2]), math.sin(q[2])
+    # e^{i a q2}, a = 0, 1, 2 and e^{i b q3}, b = -2..2
+    r2 = (1.0, c2, c2 * c2 - s2 * s2)
+    i2 = (0.0, s2, 2.0 * c2 * s2)
+    c33, s33 = c3 * c3 - s3 * s3, 2.0 * c3 * s3
+    r3 = (c33, c3, 1.0, c3, c33)
+    i3 = (-s33, -s3, 0.0, s3, s33)
+    nm = A.shape[1]
+    xx[0] = 1.0
+    for m in range(1, nm):
+        xx[m] = qd[mono_j[m]] * qd[mono_k[m]]
+    for f in range(A.shape[0]):
+        a, b = ab[f, 0], ab[f, 1] + 2
+        re = r2[a] * r3[b] - i2[a] * i3[b]
+        phi = re if is_cos[f] else r2[a] * i3[b] + i2[a] * r3[b]
+        for m in range(nm):
+            coef[f * nm + m] = phi * xx[m]
+    Y[:] = 0.0
+    A2 = A.reshape(A.shape[0] * nm, A.shape[2])
+    for fm in range(A2.shape[0]):
+        cf = coef[fm]
+        for y in range(A2.shape[1]):
+            Y[y] += cf * A2[fm, y]
+    n = M.shape[0]
+    for i in range(n):
+        for j in range(n):
+            M[i, j] = Y[i * n + j]
+        bias[i] = Y[n * n + i]
 
 
 class NominalModel:
@@ -198,6 +245,28 @@ class NominalModel:
             return None
         self._A1 = A.reshape(F, nx * nx * self._ny)
         return A
+
+    def regressor_arrays(self) -> tuple[np.ndarray, ...] | None:
+        """``(ab, is_cos, A, mono_j, mono_k)`` of :func:`regressor_dynamics`, or None without an
+        exact regressor (6 joints, or an inexact fit).
+
+        ``ab[f] = (a, b)`` and ``is_cos[f]`` name feature ``f`` (``cos`` or ``sin(a q2 + b q3)``),
+        ``A[f, m]`` is the row of ``A`` for feature ``f`` and monomial ``m`` (``1``, then
+        ``q̇_j q̇_k`` with ``j = mono_j[m] <= k = mono_k[m]``).
+        """
+        if self.regressor is None:
+            return None
+        freq, phase = self._freq, self._phase  # (3, F), (F,): features sin(a q2 + b q3 + phase)
+        assert np.all(freq[0] == 0.0)  # joint 1's axis is vertical: nothing depends on q1
+        ab = np.ascontiguousarray(freq[1:].T.astype(np.int64))
+        is_cos = phase != 0.0  # phase π/2: cos
+        n, nx = self.n, self.n + 1
+        pairs = self._monomials  # q̇_j q̇_k (j <= k), after the constant 1
+        mono = [0] + [(j + 1) * nx + (k + 1) for j, k in pairs]  # entries of x ⊗ x, x = [1, q̇]
+        mono_j = np.array([0] + [j for j, _ in pairs], dtype=np.int64)
+        mono_k = np.array([0] + [k for _, k in pairs], dtype=np.int64)
+        A = self.regressor.reshape(len(phase), nx * nx, n * n + n)
+        return ab, is_cos, np.ascontiguousarray(A[:, mono, :]), mono_j, mono_k
 
     def _one(self, q: np.ndarray, qd: np.ndarray) -> None:
         m, d = self.model, self.data

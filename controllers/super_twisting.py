@@ -22,70 +22,39 @@ Note (a consequence of Table I as printed): with ``v1 = 1.99 > 1`` and
 
 Discretisation: explicit Euler at the control period, the output ``v[k]`` using the state
 at step ``k``.
+
+Compiled, per joint: :func:`super_twisting_output` (48) and :func:`super_twisting_update`
+(48)–(49), composed by :mod:`controllers.compiled`.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import math
 
-from .filters import FirstOrderLowPass
+from ._compile import jit, sign
+from .filters import first_order_step
 
-__all__ = ["AdaptiveSuperTwisting"]
+__all__ = ["super_twisting_output", "super_twisting_update"]
 
 
-class AdaptiveSuperTwisting:
-    """Batched adaptive dual-layer STA; state arrays ``(n_envs, n)``."""
+@jit
+def super_twisting_output(mu1, sigma, xi):
+    """``v = μ1 |σ|^{1/2} sign σ + ξ`` (48) of one joint (acceleration; ``u_s = −Λ⁻¹ v``)."""
+    return mu1 * math.sqrt(abs(sigma)) * sign(sigma) + xi
 
-    def __init__(
-        self,
-        *,
-        mu1: np.ndarray,
-        v0: float,
-        v1: float,
-        rho0: float,
-        beta_s: float,
-        weq_time_constant_s: float,
-        dt: float,
-        batch: int,
-        n: int,
-        k_s0: float | None = None,
-    ):
-        self.mu1 = np.asarray(mu1, dtype=np.float64)
-        self.v0, self.v1, self.rho0, self.beta_s = float(v0), float(v1), float(rho0), float(beta_s)
-        self.k_s0 = self.v0 if k_s0 is None else float(k_s0)
-        self.dt = float(dt)
-        shape = (batch, n)
-        self.xi = np.zeros(shape)
-        self.k_s = np.full(shape, self.k_s0)
-        self.rho_s = np.zeros(shape)
-        self.delta_s = np.zeros(shape)
-        self.weq = FirstOrderLowPass(weq_time_constant_s, dt, shape)
-        self.v_ = np.zeros(shape)
-        self._sgn = np.zeros(shape)
 
-    def reset(self, mask: np.ndarray) -> None:
-        self.xi[mask] = 0.0
-        self.k_s[mask] = self.k_s0
-        self.rho_s[mask] = 0.0
-        self.delta_s[mask] = 0.0
-        self.weq.reset(mask, 0.0)
+@jit
+def super_twisting_update(sigma, xi, k_s, rho_s, w_eq, dt, v0, v1, rho0, beta_s, alpha):
+    """One period of (48)–(49) for one joint; returns the new ``(ξ, k_s, ϱ_s, δ_s, w_eq)``.
 
-    def output(self, sigma: np.ndarray) -> np.ndarray:
-        """``v = μ1 |σ|^{1/2} sign σ + ξ`` (48), ``(n_envs, n)``."""
-        np.sign(sigma, out=self._sgn)
-        np.sqrt(np.abs(sigma), out=self.v_)
-        self.v_ *= self.mu1
-        self.v_ *= self._sgn
-        self.v_ += self.xi
-        return self.v_
-
-    def update(self, sigma: np.ndarray) -> None:
-        """Advance ξ, w_eq, k_s, ϱ_s by one period ((48)–(49)); uses sign σ of :meth:`output`."""
-        dt = self.dt
-        drive = self.k_s * self._sgn
-        self.xi += dt * drive
-        w = self.weq.step(drive)
-        np.subtract(self.k_s, np.abs(w) / self.v1 + self.v0, out=self.delta_s)
-        self.k_s -= dt * (self.rho0 + self.rho_s) * np.sign(self.delta_s)
-        np.maximum(self.k_s, 0.0, out=self.k_s)
-        self.rho_s += dt * self.beta_s * np.abs(self.delta_s)
+    ``ξ ← ξ + dt k_s sign σ``; ``w_eq`` low-passes ``k_s sign σ`` (``alpha`` of
+    :func:`controllers.filters.first_order_alpha`); ``δ_s = k_s − (|w_eq|/v1 + v0)`` with the new
+    ``w_eq``; ``k_s ← max(k_s − dt (ϱ0 + ϱ_s) sign δ_s, 0)``; ``ϱ_s ← ϱ_s + dt β_s |δ_s|``.
+    """
+    drive = k_s * sign(sigma)
+    xi = xi + dt * drive
+    w_eq = first_order_step(w_eq, drive, alpha)
+    delta = k_s - (abs(w_eq) / v1 + v0)
+    k_s = max(k_s - dt * (rho0 + rho_s) * sign(delta), 0.0)
+    rho_s = rho_s + dt * beta_s * abs(delta)
+    return xi, k_s, rho_s, delta, w_eq

@@ -169,21 +169,20 @@ def test_sigma_dynamics_under_saturation_are_those_of_43(name):
 def test_fls_adaptation_is_conditional_under_saturation(name):
     # (60) by Euler: Ŵ[k+1] = d Ŵ[k] + Γ dt e2 ψ, d = 1 − 2γΓ dt.  On the steps where joint 2 is
     # saturated and e2·(u − sat u) < 0 the drive is dropped: Ŵ[k+1] = d Ŵ[k] exactly (leakage
-    # only); elsewhere (60) is unchanged.  Checked on the numpy composition's weights.
+    # only); elsewhere (60) is unchanged.  Checked on the compiled step's weights.
     from puma560.controllers.fuzzy import euler_coefficients
 
     env = gym.make("Puma560Fault-v0", duration=1.5, faults=SAT_FAULTS, action_limits=SAT_LIMITS)
     c = controllers.make_controller(name, env, fls_input_scaling="normalised")
-    c.compiled = False
     decay = euler_coefficients(c.params["Gamma"], c.params["gamma"], DT)[0][1]
     obs, _ = env.reset(seed=0)
     gated = driven = 0
     u, _ = c.predict(obs)
     for _ in range(1500):
         obs, *_ = env.step(u)
-        W = c.fls.W[0, 1]
+        W = c.fls_weights[0, 1]
         u, _ = c.predict(obs)
-        W_next = c.fls.W[0, 1]
+        W_next = c.fls_weights[0, 1]
         e2 = obs[4] - obs[10] + c.params["K1"][1] * (obs[1] - obs[7])  # e2 = ė + K1 e (52), (54)
         excess = u[1] - np.clip(u[1], -SAT_LIMITS[1], SAT_LIMITS[1])
         if excess != 0.0 and e2 * excess < 0.0:
@@ -236,9 +235,8 @@ def test_afismc_do_does_not_diverge_under_puma_limits_in_71():
 # -- the terms of the command (issue 13, item 4) -------------------------------------------
 
 
-@pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize("name", ["ismc", "fismc", "fismc_do", "afismc_do"])
-def test_terms_of_u_sum_to_u(name, compiled):
+def test_terms_of_u_sum_to_u(name):
     # u_nominal = M(α̇1 − e1 − K2 e2) + C q̇ + G, u_fls = −M Ŵᵀψ, u_do = −M Δ̂, u_switching = u_s (59), (44)
     from puma560.controllers.nominal import NominalModel
 
@@ -248,7 +246,6 @@ def test_terms_of_u_sum_to_u(name, compiled):
     env = gym.make("Puma560Fault-v0", duration=0.5, faults=SAT_FAULTS, action_limits=SAT_LIMITS)
     c = controllers.make_controller(name, env, fls_input_scaling="normalised", Gamma=50.0) if name != "ismc" \
         else controllers.make_controller(name, env)
-    c.compiled = compiled
     nom = NominalModel(3)
     obs, _ = env.reset(seed=0)
     for _ in range(500):

@@ -6,10 +6,10 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from oracles import FamilyReference
 
 from puma560 import controllers
 from puma560.controllers import nftsmc
-from puma560.controllers.afismc_do import AFISMCDO, AFISMCDOReference
 
 NAMES = controllers.available()
 DT = 1e-3
@@ -93,16 +93,13 @@ def test_nftsmc_sign_keeps_sigma_decreasing():
     assert np.all(sig * sigd < 0)
 
 
-@pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "numpy"])
-def test_afismc_do_fast_equals_plain_reference(compiled):
+def test_afismc_do_equals_plain_reference():
+    # Unbatched, the compiled step uses the regressor and the reference MuJoCo's nominal model;
+    # the batched path is checked in test_afismc_do_batched_regressor_equals_plain (and every
+    # law of the family in test_compiled.py).
     c = make("afismc_do")
-    c.compiled = compiled
-    ref = AFISMCDOReference(make("afismc_do"))
+    ref = FamilyReference(make("afismc_do"))
     rng = np.random.default_rng(3)
-    # 60 steps: for the numpy composition more than the FLS's 16 factored terms, so V, the
-    # pending terms and the flush are all exercised.  Unbatched, the numpy composition uses
-    # MuJoCo's nominal model (as the reference does) and the compiled step the regressor;
-    # the batched regressor path is checked in test_afismc_do_batched_regressor_equals_plain.
     for k in range(60):
         obs = random_obs(rng)
         u, _ = c.predict(obs)
@@ -112,14 +109,12 @@ def test_afismc_do_fast_equals_plain_reference(compiled):
             np.testing.assert_allclose(c.signals[key][0], ref.last[key], rtol=1e-12, atol=1e-11, err_msg=key)
 
 
-@pytest.mark.parametrize("compiled", [True, False])
-def test_afismc_do_saturated_and_normalised_equals_plain_reference(compiled):
+def test_afismc_do_saturated_and_normalised_equals_plain_reference():
     # low limits: most steps saturate some joint; the literal reference applies sat(u) in (42),
-    # (34), (25) and the conditional (60) with explicit Λ = M⁻¹ (the fast paths solve M x = ·)
+    # (34), (25) and the conditional (60) with explicit Λ = M⁻¹ (the compiled step solves M x = ·)
     kw = {"action_limits": [20.0, 40.0, 15.0], "fls_input_scaling": "normalised", "Gamma": 50.0}
     c = make("afismc_do", **kw)
-    c.compiled = compiled
-    ref = AFISMCDOReference(make("afismc_do", **kw))
+    ref = FamilyReference(make("afismc_do", **kw))
     rng = np.random.default_rng(4)
     n_sat = 0
     for k in range(60):
@@ -307,7 +302,7 @@ def test_afismc_do_batched_regressor_equals_plain():
 
     batch = NominalModel.MUJOCO_BATCH_MAX + 2
     c = make("afismc_do")
-    refs = [AFISMCDOReference(make("afismc_do")) for _ in range(batch)]
+    refs = [FamilyReference(make("afismc_do")) for _ in range(batch)]
     rng = np.random.default_rng(4)
     for k in range(40):
         obs = np.stack([random_obs(rng) for _ in range(batch)])
