@@ -10,6 +10,16 @@ With the nominal model equal to the plant and no disturbance, every joint's erro
 Anti-windup: CTC has no integral or adaptive state, so ``anti_windup`` (accepted like every
 controller's) changes nothing; under saturation the law is the same static map.
 
+Parameters (Table I):
+
+===========  =======  ==================================================
+name         default  meaning
+===========  =======  ==================================================
+Kp           200      proportional gain, 1/s²
+Kd           10       derivative gain, 1/s
+anti_windup  True     accepted, no effect (above)
+===========  =======  ==================================================
+
 Signals: ``u0`` (= τ), ``us`` (= 0).
 """
 

@@ -38,6 +38,23 @@ remove.  (78) only ever raises ``ρ̂``, so holding it keeps the Lyapunov argume
 (``adapt_per_joint=False``) holds ``ρ̂`` when any joint is in that state.  ``anti_windup=False``:
 the literal (78).
 
+Parameters (Table I, and the choices above):
+
+===============  =======  ==========================================================
+name             default  meaning
+===============  =======  ==========================================================
+k1, k2           10, 5    gains of the surface (72)
+lam              1.4      exponent λ of (72), λ > p/q
+p, q             9, 7     odd integers of the exponent p/q of (72), 1 < p/q < 2
+k                1/3      rate of the adaptive law (78), dρ̂/dt = |σ|/k
+a                0.01     dead zone of (78)
+varrho           0.1      boundary-layer width ϱ of (79)
+nu               0.1      ν of (77), rad/s² (not stated)
+rho_hat0         10       ρ̂(0) of (78), rad/s² (not stated)
+adapt_per_joint  True     one ρ̂ per joint (True) or the scalar ‖σ‖ law (False)
+anti_windup      True     conditional adaptation of (78) under saturation (above)
+===============  =======  ==========================================================
+
 Signals: ``sigma``, ``rho_hat``, ``u0`` (= u_eq, N m), ``us`` (N m, the torque *subtracted*).
 """
 

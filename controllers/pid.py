@@ -28,6 +28,17 @@ joint ``i``'s integral is frozen for the step while its command is saturated
 unwind it.  Unsaturated, the law (and the linear closed loop above) is unchanged.
 ``anti_windup=False``: the literal integral.
 
+Parameters (both laws; Table I):
+
+===========  =======  ==================================================
+name         default  meaning
+===========  =======  ==================================================
+Kp           200      proportional gain (1/s² for ``pid``, N m/rad for ``pid_joint``)
+Ki           100      integral gain (1/s³; N m/(rad s))
+Kd           10       derivative gain (1/s; N m s/rad)
+anti_windup  True     conditional integration under saturation (above)
+===========  =======  ==================================================
+
 Signals: ``integral_error`` (rad s), ``u0`` (= τ), ``us`` (= 0).
 """
 
