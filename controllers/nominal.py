@@ -27,10 +27,10 @@ with a constant matrix ``A``.  ``A`` is fitted by least squares on configuration
 sampled from the controller's own (possibly modified: ``payload_kg``, ``inertia_scale``)
 model, then checked at fresh random states; unless the fit reproduces ``mj_fullM`` and
 ``mj_rne`` to 1e-10 (relative) the fast path is disabled and the ``MjData`` loop is used.
-For a batch this is a few vectorised numpy operations instead of a loop of MuJoCo calls
-(:meth:`NominalModel.fast`).  Compiled, one env at a time, it is :func:`regressor_dynamics`
-(the features by angle addition; the step of :mod:`controllers.compiled` calls it), with the
-arrays of :meth:`NominalModel.regressor_arrays`.
+For a batch this is one compiled loop over the envs instead of a loop of MuJoCo calls
+(:meth:`NominalModel.fast`): per env :func:`regressor_dynamics` (the features by angle
+addition), with the arrays of :meth:`NominalModel.regressor_arrays`; the laws' compiled step
+(:mod:`controllers.compiled`) calls the same function.
 
 Reference path (always used for ``active_joints=6``): per env one ``mj_kinematics +
 mj_comPos + mj_crb + mj_comVel + mj_rne`` (about 3 µs for the 3-joint arm), a loop over
@@ -112,6 +112,17 @@ def regressor_dynamics(q, qd, ab, is_cos, A, mono_j, mono_k, xx, coef, Y, M, bia
         bias[i] = Y[n * n + i]
 
 
+@jit
+def _regressor_batch(q, qd, ab, is_cos, A, mono_j, mono_k, M, bias):
+    """:func:`regressor_dynamics` for every env of ``q``, ``qd`` ``(batch, n)``, into ``M``, ``bias``."""
+    nm = A.shape[1]
+    xx = np.empty(nm)
+    coef = np.empty(A.shape[0] * nm)
+    Y = np.empty(A.shape[2])
+    for b in range(q.shape[0]):
+        regressor_dynamics(q[b], qd[b], ab, is_cos, A, mono_j, mono_k, xx, coef, Y, M[b], bias[b])
+
+
 class NominalModel:
     """M(q), C(q, q̇)q̇ + G(q) and G(q) of the nominal PUMA 560, batched.
 
@@ -132,8 +143,10 @@ class NominalModel:
     ((1, 3, 3), (1, 3))
     """
 
-    #: up to this batch size the MuJoCo calls (about 5 us per env) beat the regressor
-    #: (about 12 us whatever the batch, measured); above it the regressor is used
+    #: up to this batch size :meth:`dynamics` makes MuJoCo calls (about 5 us per env), above it
+    #: it uses the regressor (about 1 us per env, compiled); kept at 2, where the numpy
+    #: regressor this replaced stopped being cheaper, so the numbers of single-env runs stay
+    #: MuJoCo's (the golden runs)
     MUJOCO_BATCH_MAX = 2
 
     def __init__(self, active_joints: int = 3, *, payload_kg: float = 0.0, inertia_scale: float = 1.0):
@@ -168,6 +181,7 @@ class NominalModel:
         self._M = np.zeros((self.n, self.n))
         self._b = np.zeros(self.n)
         self.regressor = self._identify() if self.n == 3 else None
+        self._regressor_arrays = self._pack_regressor() if self.regressor is not None else None
 
     # -- exact trigonometric regressor (3 joints) -----------------------------------------
     def _features(self, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
@@ -177,23 +191,21 @@ class NominalModel:
         xx = x[:, :, None] * x[:, None, :]
         return (phi[:, :, None] * xx.reshape(q.shape[0], 1, -1)).reshape(q.shape[0], -1)
 
-    def fast(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``M(q)`` and ``C q̇ + G`` as fresh arrays, by the regressor (``regressor`` must exist).
+    def fast(self, q: np.ndarray, qd: np.ndarray, M_out=None, bias_out=None) -> tuple[np.ndarray, np.ndarray]:
+        """``M(q)`` and ``C q̇ + G`` by the regressor (``regressor`` must exist), per env by
+        :func:`regressor_dynamics` (the compiled regressor the laws' step uses).
 
         ``q``, ``qd``: float64 ``(batch, 3)``; no validation (the controllers' hot path).
-        Equals ``(φ(q) ⊗ x ⊗ x) A`` of the module docstring, contracted as
-        ``x ⊗ x · (φ(q) A)``.
+        ``M_out``/``bias_out`` are filled in place when given, else fresh arrays.
         """
         batch = q.shape[0]
-        ones = self._ones.get(batch)
-        if ones is None:
-            ones = self._ones[batch] = np.ones((batch, 1))
-        x = np.concatenate((ones, qd), axis=1)
-        T = (np.sin(q @ self._freq + self._phase) @ self._A1).reshape(batch, self._nxx, self._ny)
-        xx = (x[:, :, None] * x[:, None, :]).reshape(batch, 1, self._nxx)
-        Y = (xx @ T).reshape(batch, self._ny)
-        n = self.n
-        return Y[:, : n * n].reshape(batch, n, n), Y[:, n * n :]
+        if M_out is None:
+            M_out = np.empty((batch, self.n, self.n))
+        if bias_out is None:
+            bias_out = np.empty((batch, self.n))
+        _regressor_batch(np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(qd, dtype=np.float64),
+                         *self._regressor_arrays, M_out, bias_out)
+        return M_out, bias_out
 
     def _identify(self) -> np.ndarray | None:
         """Fit ``A`` (see the module docstring) on this model; None if it is not exact."""
@@ -211,7 +223,6 @@ class NominalModel:
         self._monomials = [(j, k) for j in range(n) for k in range(j, n)]
         mono = [0] + [(j + 1) * nx + (k + 1) for j, k in self._monomials]
         cols = np.array([f * nx * nx + m for f in range(F) for m in mono])
-        self._nxx, self._ny, self._ones = nx * nx, n * n + n, {}
         rng = np.random.default_rng(20240560)
 
         def sample(count):
@@ -243,7 +254,6 @@ class NominalModel:
         self.regressor_error = float(err / np.abs(Y).max())
         if not self.regressor_error <= 1e-10:
             return None
-        self._A1 = A.reshape(F, nx * nx * self._ny)
         return A
 
     def regressor_arrays(self) -> tuple[np.ndarray, ...] | None:
@@ -254,8 +264,9 @@ class NominalModel:
         ``A[f, m]`` is the row of ``A`` for feature ``f`` and monomial ``m`` (``1``, then
         ``q̇_j q̇_k`` with ``j = mono_j[m] <= k = mono_k[m]``).
         """
-        if self.regressor is None:
-            return None
+        return self._regressor_arrays
+
+    def _pack_regressor(self) -> tuple[np.ndarray, ...]:
         freq, phase = self._freq, self._phase  # (3, F), (F,): features sin(a q2 + b q3 + phase)
         assert np.all(freq[0] == 0.0)  # joint 1's axis is vertical: nothing depends on q1
         ab = np.ascontiguousarray(freq[1:].T.astype(np.int64))
@@ -283,9 +294,9 @@ class NominalModel:
         """``M(q)`` ``(batch, n, n)`` and ``C(q, q̇)q̇ + G(q)`` ``(batch, n)``.
 
         ``q``, ``qd``: ``(batch, n)`` (rad, rad/s).  ``M_out``/``bias_out`` are filled
-        in place when given.  Uses the exact regressor when it was identified and the
-        batch is larger than :attr:`MUJOCO_BATCH_MAX` (where it is cheaper), else
-        :meth:`dynamics_reference`; the two agree to about 1e-14 relative.
+        in place when given.  Uses the exact regressor (:meth:`fast`) when it was identified
+        and the batch is larger than :attr:`MUJOCO_BATCH_MAX`, else :meth:`dynamics_reference`;
+        the two agree to about 1e-14 relative.
         """
         q = np.asarray(q, dtype=np.float64)
         qd = np.asarray(qd, dtype=np.float64)
@@ -296,10 +307,7 @@ class NominalModel:
             M_out = np.empty((batch, self.n, self.n))
         if bias_out is None:
             bias_out = np.empty((batch, self.n))
-        M, b = self.fast(q, qd)
-        M_out[...] = M
-        bias_out[...] = b
-        return M_out, bias_out
+        return self.fast(q, qd, M_out, bias_out)
 
     def dynamics_reference(self, q, qd, M_out=None, bias_out=None):
         """As :meth:`dynamics`, by MuJoCo calls on the own ``MjData``, one env at a time."""
