@@ -11,8 +11,8 @@
   joint's sample (:mod:`controllers.compiled` composes it).
 * :func:`first_order_step` -- ``τ ẏ = x − y`` discretised exactly under a zero-order hold,
   ``y ← y + α (x − y)`` with ``α = 1 − e^{−dt/τ}`` (:func:`first_order_alpha`); compiled, for
-  ``w_eq`` in (49).  :class:`FirstOrderLowPass` is the same filter on arrays (the velocity
-  estimator of :mod:`controllers.differentiators`).
+  ``w_eq`` in (49).  :class:`FirstOrderLowPass` steps it on arrays (the velocity estimator
+  of :mod:`controllers.differentiators`).
 """
 
 from __future__ import annotations
@@ -65,8 +65,15 @@ def first_order_step(y, x, alpha):
     return y + alpha * (x - y)
 
 
+@jit
+def _first_order_arrays(y, x, alpha):
+    for k in range(y.shape[0]):
+        y[k] = first_order_step(y[k], x[k], alpha)
+
+
 class FirstOrderLowPass:
-    """``τ ẏ = x − y``, exact ZOH discretisation, on arrays of shape ``shape``."""
+    """``τ ẏ = x − y``, exact ZOH discretisation, on arrays of shape ``shape`` (per element
+    :func:`first_order_step`)."""
 
     def __init__(self, time_constant_s: float, dt: float, shape: tuple[int, ...]):
         self.alpha = first_order_alpha(time_constant_s, dt)
@@ -77,5 +84,7 @@ class FirstOrderLowPass:
         self.output[mask] = np.broadcast_to(np.asarray(value, dtype=np.float64), self.output.shape)[mask]
 
     def step(self, x: np.ndarray) -> np.ndarray:
-        self.output += self.alpha * (x - self.output)
+        """Feed ``x`` (the shape of :attr:`output`); returns (and stores in :attr:`output`) the new output."""
+        x = np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=np.float64), self.output.shape))
+        _first_order_arrays(self.output.reshape(-1), x.reshape(-1), self.alpha)
         return self.output
