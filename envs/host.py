@@ -141,6 +141,17 @@ class EffectHost:
     def _on_payloads_changed(self) -> None:
         """Hook: the subclass re-applies its plant model when payloads change."""
 
+    def _fault_profile(self, t: float) -> list[float]:
+        """Per joint, the largest actuator-fault profile gamma(t) of (4) (0 where no fault is
+        active): ``info["fault_profile"]`` at reset."""
+        profile = [0.0] * self._n_effect_joints
+        for f in self._faults:
+            g = f.profile(t)
+            i = f.index
+            if g > profile[i]:
+                profile[i] = g
+        return profile
+
     def _reset_effects(self, rng: np.random.Generator, dt: float, n_steps: int) -> None:
         for effect in (*self._faults, *self._disturbances, *self._payloads, *self._sensor_faults):
             effect.reset(rng, dt, n_steps)

@@ -14,10 +14,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen by default; must precede 
 
 import gymnasium as gym
 import mujoco
-import numba
 import numpy as np
 from gymnasium import spaces
 
+from .core import _EMPTY, BAD_STATE_WARNINGS, StepCore, divergence_cause, finish_step
 from .effects import (
     CMD,
     EXT,
@@ -26,16 +26,16 @@ from .effects import (
     TAU,
     BiasFault,
     EffectTable,
-    effect_step,
     paper_disturbances,
     paper_faults,
 )
 from .host import EffectHost
 from .measurement import Measurement, make_measurement
 from .model import JOINT_LIMITS, JOINT_NAMES, PUMA_TORQUE_LIMITS, load_model
-from .reference import PaperReference, make_reference, paper_reference
+from .reference import PaperReference, make_reference
 
-__all__ = ["Puma560Env", "PUMA_TORQUE_LIMITS", "GENEROUS_TORQUE_LIMITS", "split_observation", "observation_slices"]
+__all__ = ["Puma560Env", "PUMA_TORQUE_LIMITS", "GENEROUS_TORQUE_LIMITS", "split_observation", "observation_slices",
+           "finish_step"]
 
 #: The default action bound: 10x the PUMA limits.  The paper has no input limits
 #: (Section VI); these are far above any torque its Fig. 8 shows.
@@ -44,64 +44,8 @@ GENEROUS_TORQUE_LIMITS.flags.writeable = False
 
 _FIELDS = ("q", "qd", "q_d", "qd_d", "qdd_d")
 
-#: MuJoCo warnings on which mj_step resets the data (an unstable simulation)
-_BAD_STATE_WARNINGS = tuple(
-    int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
-)
-
-
 _F64 = np.dtype(np.float64)
 mj_step = mujoco.mj_step
-_EMPTY = EffectTable([([], [], [])])  # no effects: the kernel only clips the action
-_NAN1 = np.full(1, math.nan)
-
-
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def finish_step(qpos, qvel, omega, ref, t, eff, scale, lo, hi, vmax, rows, out):
-    """Observation, info rows and reward terms of B envs after a step.
-
-    ``qpos``, ``qvel``: (B, n); ``omega``: (B,), the reference (70)'s frequency (NaN: a
-    custom reference, already in ``ref``); ``ref``: (B, 3, n) q_d, qd_d, qdd_d at the
-    time ``t`` (B,) after the step; ``eff``: (B, 5, n) from :func:`envs.effects.effect_step`.
-    Writes ``rows`` (B, 12, n): q, qd, q_d, qd_d, qdd_d, e = q - q_d, the command, the
-    applied torque, the fault torque, friction, the disturbances, the fault profile; and
-    ``out`` (B, 3): sum(e^2), sum(u^2 scale) and 1.0 where every joint is within
-    ``divergence_velocity`` and ``lo < q < hi`` (0.0: look closer, it may have diverged).
-    """
-    B, n = qpos.shape
-    for b in range(B):
-        if omega[b] == omega[b]:
-            paper_reference(omega[b], t[b], ref[b])
-        r = rows[b]
-        err2 = 0.0
-        cost = 0.0
-        ok = True
-        for i in range(n):
-            p = qpos[b, i]
-            v = qvel[b, i]
-            e = p - ref[b, 0, i]
-            u = eff[b, 0, i]
-            tau = eff[b, 1, i]
-            fr = eff[b, 2, i]
-            r[0, i] = p
-            r[1, i] = v
-            r[2, i] = ref[b, 0, i]
-            r[3, i] = ref[b, 1, i]
-            r[4, i] = ref[b, 2, i]
-            r[5, i] = e
-            r[6, i] = u
-            r[7, i] = tau
-            r[8, i] = tau - u
-            r[9, i] = fr
-            r[10, i] = eff[b, 3, i] - fr
-            r[11, i] = eff[b, 4, i]
-            err2 += e * e
-            cost += u * u * scale[i]
-            if not (-vmax < v < vmax and lo[i] < p < hi[i]):  # NaN compares False
-                ok = False
-        out[b, 0] = err2
-        out[b, 1] = cost
-        out[b, 2] = 1.0 if ok else 0.0
 
 
 def observation_slices(n: int) -> dict[str, slice]:
@@ -415,15 +359,7 @@ class Puma560Env(EffectHost, gym.Env):
         self._q_lo = (JOINT_LIMITS[:n, 0] - math.pi).tolist()
         self._q_hi = (JOINT_LIMITS[:n, 1] + math.pi).tolist()
         self._lo, self._hi_q = np.array(self._q_lo), np.array(self._q_hi)
-        self._zeros = [0.0] * n
-        # the kernels' buffers (a batch of one env): effects, times, results
-        self._eff = np.zeros((1, 5, n))
-        self._eff_sub = np.zeros((1, 5, n))
-        self._tbuf, self._tafter = np.zeros(1), np.zeros(1)
-        self._clipped = np.zeros(1, dtype=np.int64)
-        self._ref_buf = np.zeros((1, 3, n))
-        self._omega = np.full(1, math.nan)
-        self._fout = np.zeros((1, 3))
+        self._obs_size = 5 * n
         self._divergence_reward = -self.tracking_weight * 10.0 * n
         self._time_tolerance = 0.5 * self.physics_dt
         self._bind_data()
@@ -517,48 +453,33 @@ class Puma560Env(EffectHost, gym.Env):
         return measurement.observe(obs, info["t"], self.np_random, sensor, diverged=diverged)
 
     def _step(self, action):
+        # The physics of the control period by the numeric core (envs.core.StepCore, B = 1):
+        # the effects of the table in one compiled call per physics step, or the Python
+        # path where an effect is user-defined, and the payload schedule between sub-steps;
+        # then the observation, reward and info (_finish).
         if self._last_obs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
-        given = action
         if not (type(action) is np.ndarray and action.shape == self._action_shape and action.dtype is _F64):
-            action = np.array(self._action_values(action))
-        m, d = self.model, self.data
-        eff, table, tbuf = self._eff, self._table, self._tbuf
-        tbuf[0] = d.time  # the first physics sub-step's time: info's fault_profile
-        if self._payload_pending:
-            self._apply_due_payloads(tbuf[0])
-        self._effects(action.reshape(1, -1), eff)
-        n_clipped = int(self._clipped[0])
-        if n_clipped < 0:
+            given, action = action, np.array(self._action_values(action))
+        else:
+            given = action
+        core = self._core
+        if not core.advance(action.reshape(1, -1), self._slow_effects,
+                            self._due_payloads if self._payload_pending else None):
             raise ValueError(f"action must be finite (N*m), got {given!r}")
-        mj_step(m, d)
-        n_sub = self.n_substeps
-        if n_sub > 1:  # report the mean over the control period
-            cmd, sub = eff[:, CMD].copy(), self._eff_sub
-            acc = eff[0, TAU : EXT + 1].copy()
-            for _ in range(1, n_sub):
-                tbuf[0] = d.time
-                if self._payload_pending:
-                    self._apply_due_payloads(tbuf[0])
-                self._effects(cmd, sub)
-                mj_step(m, d)
-                acc = acc + sub[0, TAU : EXT + 1]
-            eff[0, TAU : EXT + 1] = acc / n_sub
         k = self._step_count = self._step_count + 1
         return self._finish(k, k * self.control_dt)
 
+    def _due_payloads(self) -> None:
+        if self._payload_pending:
+            self._apply_due_payloads(self._tbuf[0])
+
     def _effects(self, action: np.ndarray, eff: np.ndarray) -> None:
-        """The effects at ``self._tbuf[0]``: the table's by the kernel, else the Python path."""
-        table = self._table
-        if table is not None:
-            effect_step(action, self._limits2, self._tbuf, self._qpos2, self._qvel2, table.codes, table.params,
-                        table.state, table.seg, table.aux, eff, self._qfrc2, self._clipped)
-        else:
-            # the clipping of the kernel (with no effects), then the effects one by one
-            effect_step(action, self._limits2, self._tbuf, self._qpos2, self._qvel2, _EMPTY.codes, _EMPTY.params,
-                        _EMPTY.state, _EMPTY.seg, _EMPTY.aux, eff, self._qfrc2, self._clipped)
-            if self._clipped[0] >= 0:
-                self._python_effects(float(self._tbuf[0]), eff)
+        """The Python path (the core's effect function when the table is None): the clipping
+        of the kernel (with no effects), then the effects one by one at ``self._tbuf[0]``."""
+        self._core.effects(action, eff, _EMPTY)
+        if self._clipped[0] >= 0:
+            self._python_effects(float(self._tbuf[0]), eff)
 
     def _python_effects(self, t: float, eff: np.ndarray) -> None:
         """The Python path, for envs with a user-defined effect (a subclass, a callable
@@ -587,23 +508,19 @@ class Puma560Env(EffectHost, gym.Env):
 
     def _finish(self, k: int, t: float):
         """Observation, reward and info after the physics of step ``k`` (time ``t``)."""
-        n = self.active_joints
-        rows = np.empty((1, 12, n))  # the observation and info's arrays: one fresh array per step
-        ref = self._ref_buf
-        if self._omega[0] != self._omega[0]:  # NaN: a custom reference
-            ref[0] = self._reference(t)
-        self._tafter[0] = t
-        out = self._fout
-        finish_step(self._qpos2, self._qvel2, self._omega, ref, self._tafter, self._eff, self._scale, self._lo,
-                    self._hi_q, self.divergence_velocity, rows, out)
-        err2, cost, ok = out[0].tolist()
+        core = self._core
+        rows = np.empty((1, 12, self.active_joints))  # the observation and info's arrays: fresh per step
+        if core.omega[0] != core.omega[0]:  # NaN: a custom reference
+            core.ref[0] = self._reference(t)
+        core.t_after[0] = t
+        err2, cost, ok = core.finish(rows)[0].tolist()
         if not ok or k == 1 or abs(self.data.time - t) > self._time_tolerance:
             # the bounds, the step-1 warning test or the clock: the full test decides
             qpos, qvel = self._qpos.tolist(), self._qvel.tolist()
             if self._diverged(qpos, qvel, t):
                 return self._diverged_step(qpos, qvel, t)
         r = rows[0]
-        obs = r[:5].reshape(5 * n)
+        obs = r[:5].reshape(self._obs_size)
         self._last_obs = obs
         r_track = -self.tracking_weight * err2
         r_torque = -self.torque_weight * cost
@@ -632,17 +549,11 @@ class Puma560Env(EffectHost, gym.Env):
 
     def _diverged_step(self, qpos_now: list[float], qvel_now: list[float], t: float):
         """The result of a diverged step: the last finite observation and the error it
-        shows, non-finite torques of the blow-up read 0."""
-        n = self.active_joints
-        last = self._last_obs
-        rows = np.empty((1, 12, n))
-        finish_step(last[:n].reshape(1, n), last[n : 2 * n].reshape(1, n), _NAN1, last[2 * n :].reshape(1, 3, n),
-                    self._tafter, self._eff, self._scale, self._lo, self._hi_q, self.divergence_velocity, rows,
-                    self._fout)
-        err2, cost, _ = self._fout[0].tolist()
-        np.nan_to_num(rows, copy=False, nan=0.0, posinf=0.0, neginf=0.0)  # NaN torques of a blow-up
+        shows, non-finite torques of the blow-up read 0 (:meth:`StepCore.diverged_rows`)."""
+        rows, out = self._core.diverged_rows(self._last_obs.reshape(1, -1))
+        err2, cost, _ = out[0].tolist()
         r = rows[0]
-        obs = r[:5].reshape(5 * n)
+        obs = r[:5].reshape(self._obs_size)
         self._last_obs = obs
         info = self._step_info(r, t, True, self._divergence_cause(qpos_now, qvel_now, t),
                                -self.tracking_weight * err2, -self.torque_weight * cost)
@@ -752,7 +663,7 @@ class Puma560Env(EffectHost, gym.Env):
         # mj_resetData in reset()).  Only checked at step 1, so the hot path is unchanged.
         if self._step_count == 1:
             w = self.data.warning
-            if any(w[i].number for i in _BAD_STATE_WARNINGS):
+            if any(w[i].number for i in BAD_STATE_WARNINGS):
                 return True
         vmax = self.divergence_velocity
         if not (-vmax < min(qvel) and max(qvel) < vmax):  # NaN compares False
@@ -764,43 +675,13 @@ class Puma560Env(EffectHost, gym.Env):
         return False
 
     def _divergence_cause(self, qpos: list[float], qvel: list[float], t: float) -> str:
-        """What :meth:`_diverged` saw, in words (only called on a diverged step).
-
-        MuJoCo's bad-state warnings are read from ``data.warning`` (counters cleared by
-        ``mj_resetData`` in ``reset()``; ``lastinfo`` is the DOF index), so the message it
-        prints on stderr is also in ``info["divergence_cause"]``."""
-        names = {int(mujoco.mjtWarning.mjWARN_BADQPOS): "QPOS", int(mujoco.mjtWarning.mjWARN_BADQVEL): "QVEL",
-                 int(mujoco.mjtWarning.mjWARN_BADQACC): "QACC"}
+        """What :meth:`_diverged` saw, in words (only called on a diverged step):
+        :func:`envs.core.divergence_cause` with MuJoCo's warning counters (cleared by
+        ``mj_resetData`` in ``reset()``) and clock."""
         w = self.data.warning
-        seen = [f"MuJoCo: Nan, Inf or huge value in {names[i]} at DOF {w[i].lastinfo}; the simulation is unstable"
-                for i in _BAD_STATE_WARNINGS if w[i].number]
-        if seen:
-            return "; ".join(seen)
-        if abs(self.data.time - t) > self._time_tolerance:
-            return f"MuJoCo reset the simulation (its clock reads {self.data.time:g} s, expected {t:g} s)"
-        vmax = self.divergence_velocity
-        for i, v in enumerate(qvel):
-            if not math.isfinite(v):
-                return f"non-finite velocity of joint {i + 1}"
-            if not -vmax < v < vmax:
-                return f"joint {i + 1} speed {v:.6g} rad/s beyond divergence_velocity={vmax:g} rad/s"
-        lo, hi = self._q_lo, self._q_hi
-        for i, x in enumerate(qpos):
-            if not math.isfinite(x):
-                return f"non-finite position of joint {i + 1}"
-            if not lo[i] < x < hi[i]:
-                return f"joint {i + 1} at {x:.6g} rad, more than pi past its limit"
-        return "diverged"
-
-    def _fault_profile(self, t: float) -> list[float]:
-        """Per joint, the largest fault profile gamma(t) (0 where no fault is active)."""
-        profile = self._zeros.copy()
-        for f in self._faults:
-            g = f.profile(t)
-            i = f.index
-            if g > profile[i]:
-                profile[i] = g
-        return profile
+        warnings = [(i, w[i].number, w[i].lastinfo) for i in BAD_STATE_WARNINGS]
+        return divergence_cause(warnings, self.data.time, t, self._time_tolerance, qpos, qvel,
+                                self.divergence_velocity, self._q_lo, self._q_hi)
 
     def _restore_plant(self) -> None:
         mass, ipos, inertia, iquat, sameframe = self._nominal_flange
@@ -812,15 +693,32 @@ class Puma560Env(EffectHost, gym.Env):
         m.body_sameframe[self._flange] = sameframe
 
     #: Attributes derived from ``self.data`` and the effects, rebuilt after unpickling.
-    _DERIVED = ("_qpos", "_qvel", "_qfrc", "_qpos2", "_qvel2", "_qfrc2", "_table", "_step_impl")
+    _DERIVED = ("_qpos", "_qvel", "_qfrc", "_qpos2", "_qvel2", "_qfrc2", "_core", "_eff", "_tbuf", "_clipped",
+                "_step_impl", "_slow_effects")
 
     def _bind_data(self) -> None:
-        # Views into self.data (a `data.qpos` access builds a new view every time); the
-        # (1, n) ones are the kernels' batch of one env.
+        # The numeric core of one env (envs.core.StepCore, B = 1), on views into self.data
+        # (a `data.qpos` access builds a new view every time): the (1, n) ones are its batch.
         n = self.active_joints
-        self._qpos, self._qvel, self._qfrc = self.data.qpos, self.data.qvel, self.data.qfrc_applied
+        d, m = self.data, self.model
+        self._qpos, self._qvel, self._qfrc = d.qpos, d.qvel, d.qfrc_applied
         self._qpos2, self._qvel2, self._qfrc2 = (x.reshape(1, n) for x in (self._qpos, self._qvel, self._qfrc))
+        core = self._core = StepCore(1, n, action_limits=self._limits2, n_substeps=self.n_substeps,
+                                     scale=self._scale, lo=self._lo, hi=self._hi_q,
+                                     divergence_velocity=self.divergence_velocity)
+        tbuf = core.t
+
+        def sync_time():  # the physics sub-step's start time: info's fault_profile (the first one's)
+            tbuf[0] = d.time
+
+        core.bind(self._qpos2, self._qvel2, self._qfrc2, lambda: mj_step(m, d), sync_time)
+        self._eff, self._tbuf, self._clipped = core.eff, core.t, core.clipped
         self._on_effects_changed()
+
+    @property
+    def _table(self) -> EffectTable | None:
+        """The effect table of the core (None: a user-defined effect, the Python path)."""
+        return self._core.table
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -839,12 +737,14 @@ class Puma560Env(EffectHost, gym.Env):
     def _on_effects_changed(self) -> None:
         # The effect table of the kernel (None: a user-defined effect, the Python path),
         # rebuilt whenever the effects change and at every reset.
-        if "_qpos2" not in self.__dict__:
+        if "_core" not in self.__dict__:
             return  # still in __init__: _bind_data builds it once, at the end
         groups = (self._faults, [] if self._friction is None else [self._friction], self._disturbances)
         kernel = self._kernel_enabled and all(e.kernel_code() is not None for part in groups for e in part)
-        self._table = EffectTable([groups]) if kernel else None
-        self._omega[0] = self._reference.omega if isinstance(self._reference, PaperReference) else math.nan
+        core = self._core
+        core.table = EffectTable([groups]) if kernel else None
+        core.omega[0] = self._reference.omega if isinstance(self._reference, PaperReference) else math.nan
+        self._slow_effects = None if kernel else self._effects
         inner = type(self)._step
         self._step_impl = inner if self._sensing() is None else _measured_step(inner)
 

@@ -1,0 +1,234 @@
+"""The numeric core of B PUMA 560 envs: one implementation for the single and the vector env.
+
+:class:`StepCore` holds what a control step computes for B envs as arrays, and the
+compiled functions that compute it:
+
+* the effects of the table (:func:`envs.effects.effect_step`): the clipped command, the
+  applied torque after the actuator faults (6) ``tau_c = Gamma tau + Delta_tau``, friction
+  (68) and the disturbances, e.g. the load (69), and ``qfrc_applied = tau_c - F - tau_d``
+  of the plant (1);
+* the physics sub-steps of a control period (the effects evaluated again at each one,
+  the torques reported as their mean over the period);
+* :func:`finish_step`: the observation ``[q, qd, q_d, qd_d, qdd_d]`` with the reference
+  (70), the info rows, the two reward terms and the bounds test of the divergence check.
+
+The plant is the caller's: :class:`envs.Puma560Env` binds the core (B = 1) to the views of
+its ``MjData`` and steps it with ``mujoco.mj_step``; :class:`envs.vector.Puma560VectorEnv`
+binds it to the state rows of a ``mujoco.batch.Batch`` of B simulations.  What is per-env
+Python (rendering, measurement models, user-defined effects, payload schedules) stays in
+:class:`envs.Puma560Env`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import mujoco
+import numba
+import numpy as np
+
+from .effects import CMD, EXT, TAU, EffectTable, effect_step
+from .reference import paper_reference
+
+__all__ = ["StepCore", "finish_step", "divergence_cause", "BAD_STATE_WARNINGS"]
+
+#: MuJoCo warnings on which mj_step resets the data (an unstable simulation)
+BAD_STATE_WARNINGS = tuple(
+    int(w) for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+)
+_WARNING_NAMES = dict(zip(BAD_STATE_WARNINGS, ("QPOS", "QVEL", "QACC")))
+
+_EMPTY = EffectTable([([], [], [])])  # no effects: the kernel only clips the action
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def finish_step(qpos, qvel, omega, ref, t, eff, scale, lo, hi, vmax, rows, out):
+    """Observation, info rows and reward terms of B envs after a step.
+
+    ``qpos``, ``qvel``: (B, n); ``omega``: (B,), the reference (70)'s frequency (NaN: a
+    custom reference, already in ``ref``); ``ref``: (B, 3, n) q_d, qd_d, qdd_d at the
+    time ``t`` (B,) after the step; ``eff``: (B, 5, n) from :func:`envs.effects.effect_step`.
+    Writes ``rows`` (B, 12, n): q, qd, q_d, qd_d, qdd_d, e = q - q_d, the command, the
+    applied torque, the fault torque, friction, the disturbances, the fault profile; and
+    ``out`` (B, 3): sum(e^2), sum(u^2 scale) (the two terms of the reward) and 1.0 where
+    every joint is within ``divergence_velocity`` and ``lo < q < hi`` (0.0: it diverged).
+    """
+    B, n = qpos.shape
+    for b in range(B):
+        if omega[b] == omega[b]:
+            paper_reference(omega[b], t[b], ref[b])
+        r = rows[b]
+        err2 = 0.0
+        cost = 0.0
+        ok = True
+        for i in range(n):
+            p = qpos[b, i]
+            v = qvel[b, i]
+            e = p - ref[b, 0, i]
+            u = eff[b, 0, i]
+            tau = eff[b, 1, i]
+            fr = eff[b, 2, i]
+            r[0, i] = p
+            r[1, i] = v
+            r[2, i] = ref[b, 0, i]
+            r[3, i] = ref[b, 1, i]
+            r[4, i] = ref[b, 2, i]
+            r[5, i] = e
+            r[6, i] = u
+            r[7, i] = tau
+            r[8, i] = tau - u
+            r[9, i] = fr
+            r[10, i] = eff[b, 3, i] - fr
+            r[11, i] = eff[b, 4, i]
+            err2 += e * e
+            cost += u * u * scale[i]
+            if not (-vmax < v < vmax and lo[i] < p < hi[i]):  # NaN compares False
+                ok = False
+        out[b, 0] = err2
+        out[b, 1] = cost
+        out[b, 2] = 1.0 if ok else 0.0
+
+
+def divergence_cause(warnings: list[tuple[int, int, int]], clock: float, t: float, tolerance: float,
+                     qpos: list[float], qvel: list[float], vmax: float, lo: list[float], hi: list[float]) -> str:
+    """What the divergence test saw, in words (only called on a diverged step).
+
+    ``warnings``: MuJoCo's bad-state warnings of the env, ``(warning, count, lastinfo)``
+    (``lastinfo`` is the DOF index), so the message MuJoCo prints on stderr is also in
+    ``info["divergence_cause"]``; ``clock``: the simulation's time, against the expected
+    ``t`` (MuJoCo's reset sets it back to 0); then the speed and joint bounds of
+    :func:`finish_step`."""
+    seen = [f"MuJoCo: Nan, Inf or huge value in {_WARNING_NAMES[w]} at DOF {info}; the simulation is unstable"
+            for w, count, info in warnings if count]
+    if seen:
+        return "; ".join(seen)
+    if abs(clock - t) > tolerance:
+        return f"MuJoCo reset the simulation (its clock reads {clock:g} s, expected {t:g} s)"
+    for i, v in enumerate(qvel):
+        if not math.isfinite(v):
+            return f"non-finite velocity of joint {i + 1}"
+        if not -vmax < v < vmax:
+            return f"joint {i + 1} speed {v:.6g} rad/s beyond divergence_velocity={vmax:g} rad/s"
+    for i, x in enumerate(qpos):
+        if not math.isfinite(x):
+            return f"non-finite position of joint {i + 1}"
+        if not lo[i] < x < hi[i]:
+            return f"joint {i + 1} at {x:.6g} rad, more than pi past its limit"
+    return "diverged"
+
+
+class StepCore:
+    """The arrays and compiled steps of B envs with ``n`` actuated joints (see the module).
+
+    Buffers (B = ``n_envs``): ``eff`` (B, 5, n), the rows of :func:`envs.effects.effect_step`
+    (command, applied torque, friction, friction plus disturbances, fault profile); ``t``
+    (B,), the physics time of the effects (the sub-step's start); ``t_after`` (B,), the time
+    after the control step; ``clipped`` (B,), the joints clipped (-1: a non-finite action);
+    ``ref`` (B, 3, n), the reference; ``omega`` (B,), the frequency of (70) (NaN: a custom
+    reference, written into ``ref`` by the caller); ``out`` (B, 3), :func:`finish_step`'s
+    sums; ``limits`` (B, n), the action bounds.  ``table`` is the :class:`EffectTable` of the
+    B envs (None: the caller evaluates the effects itself, the Python path).
+
+    :meth:`bind` gives the plant: (B, n) arrays ``qpos``, ``qvel``, ``qfrc`` (the
+    generalised force the kernel writes, ``qfrc_applied``), the callable ``physics()`` that
+    advances every env by one physics step, and ``sync_time()`` that loads the envs' clocks
+    into ``t`` (None where ``t`` is the clocks themselves).
+    """
+
+    def __init__(self, n_envs: int, active_joints: int, *, action_limits: np.ndarray, n_substeps: int,
+                 scale: np.ndarray, lo: np.ndarray, hi: np.ndarray, divergence_velocity: float):
+        B, n = int(n_envs), int(active_joints)
+        self.n_envs, self.active_joints, self.n_substeps = B, n, int(n_substeps)
+        self.eff = np.zeros((B, 5, n))
+        self.eff_sub = np.zeros((B, 5, n))
+        self.t = np.zeros(B)
+        self.t_after = np.zeros(B)
+        self.clipped = np.zeros(B, dtype=np.int64)
+        self.ref = np.zeros((B, 3, n))
+        self.omega = np.full(B, math.nan)
+        self.out = np.zeros((B, 3))
+        self.limits = np.array(np.broadcast_to(np.asarray(action_limits, dtype=np.float64), (B, n)))
+        self.scale = np.asarray(scale, dtype=np.float64)
+        self.lo = np.asarray(lo, dtype=np.float64)
+        self.hi = np.asarray(hi, dtype=np.float64)
+        self.vmax = float(divergence_velocity)
+        self.table: EffectTable | None = None
+        self.qpos = self.qvel = self.qfrc = None
+        self.physics: Callable[[], None] | None = None
+        self.sync_time: Callable[[], None] | None = None
+
+    def bind(self, qpos: np.ndarray, qvel: np.ndarray, qfrc: np.ndarray, physics: Callable[[], None],
+             sync_time: Callable[[], None] | None = None, t: np.ndarray | None = None) -> None:
+        """The plant of the B envs (see the class); ``t``: the envs' clocks as a (B,) array
+        (then ``sync_time`` is not needed)."""
+        self.qpos, self.qvel, self.qfrc = qpos, qvel, qfrc
+        self.physics, self.sync_time = physics, sync_time
+        if t is not None:
+            self.t = t
+
+    def effects(self, action: np.ndarray, eff: np.ndarray, table: EffectTable | None = None) -> None:
+        """The clipped command and the effects of ``table`` (default: :attr:`table`, or none)
+        at the times ``t``, into ``eff`` and ``qfrc``: :func:`envs.effects.effect_step`."""
+        if table is None:
+            table = self.table if self.table is not None else _EMPTY
+        effect_step(action, self.limits, self.t, self.qpos, self.qvel, table.codes, table.params, table.state,
+                    table.seg, table.aux, eff, self.qfrc, self.clipped)
+
+    def advance(self, action: np.ndarray, effects: Callable[[np.ndarray, np.ndarray], None] | None = None,
+                before: Callable[[], None] | None = None) -> bool:
+        """The physics of one control step of the B envs under ``action`` (B, n), N m.
+
+        At each of the ``n_substeps`` physics steps: the clocks (``sync_time``), the
+        caller's ``before()`` (the single env's payload schedule), the effects at the step's
+        start (``effects(command, eff)``, default :meth:`effects`), then ``physics()``.  The
+        torques of ``eff`` (TAU, FRICTION, EXT) are the mean over the sub-steps; the command
+        and the fault profile are the first sub-step's.  Returns False, before any physics,
+        if an action is not finite (``clipped`` reads -1 for that env).
+        """
+        effects = self.effects if effects is None else effects
+        eff = self.eff
+        if self.sync_time is not None:
+            self.sync_time()
+        if before is not None:
+            before()
+        effects(action, eff)
+        if self.clipped.min() < 0:
+            return False
+        physics = self.physics
+        physics()
+        n_sub = self.n_substeps
+        if n_sub > 1:  # report the mean over the control period
+            cmd, sub = eff[:, CMD].copy(), self.eff_sub
+            acc = eff[:, TAU : EXT + 1].copy()
+            for _ in range(1, n_sub):
+                if self.sync_time is not None:
+                    self.sync_time()
+                if before is not None:
+                    before()
+                effects(cmd, sub)
+                physics()
+                acc = acc + sub[:, TAU : EXT + 1]
+            eff[:, TAU : EXT + 1] = acc / n_sub
+        return True
+
+    def finish(self, rows: np.ndarray) -> np.ndarray:
+        """:func:`finish_step` of the B envs at the times ``t_after`` into ``rows`` (B, 12, n);
+        returns ``out`` (B, 3)."""
+        finish_step(self.qpos, self.qvel, self.omega, self.ref, self.t_after, self.eff, self.scale, self.lo,
+                    self.hi, self.vmax, rows, self.out)
+        return self.out
+
+    def diverged_rows(self, last_obs: np.ndarray, ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Rows and sums of a diverged step for the envs ``ids`` (default all): the last
+        finite observations ``last_obs`` (len(ids), 5n) and the error they show, with this
+        step's torques, non-finite ones (the blow-up's) read as 0."""
+        n = self.active_joints
+        m = len(last_obs)
+        ids = slice(None) if ids is None else ids
+        rows, out = np.empty((m, 12, n)), np.zeros((m, 3))
+        finish_step(last_obs[:, :n], last_obs[:, n : 2 * n], np.full(m, math.nan),
+                    last_obs[:, 2 * n :].reshape(m, 3, n), self.t_after[ids], self.eff[ids], self.scale, self.lo,
+                    self.hi, self.vmax, rows, out)
+        np.nan_to_num(rows, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        return rows, out
