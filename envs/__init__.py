@@ -5,6 +5,9 @@
 * ``Puma560-v0``: the paper's normal operation, friction (68) and load disturbance (69);
 * ``Puma560Fault-v0``: the same plus the faults (71).
 
+``gym.make_vec(id, num_envs=B, vectorization_mode="vector_entry_point")`` gives the native
+vector env of either id, :class:`envs.vector.Puma560VectorEnv` (B envs on one numeric core).
+
 Example:
     >>> import gymnasium as gym; from puma560 import envs
     >>> env = gym.make("Puma560Fault-v0")
@@ -32,10 +35,12 @@ from .puma560_env import (
 )
 from .reference import PaperReference
 from .scenarios import ScenarioSampler, scenario_id
+from .vector import Puma560VectorEnv
 from .wrappers import DisturbanceWrapper, FaultWrapper, RandomScenarioWrapper
 
 __all__ = [
     "Puma560Env",
+    "Puma560VectorEnv",
     "FaultWrapper",
     "DisturbanceWrapper",
     "RandomScenarioWrapper",
@@ -72,5 +77,8 @@ for _id, _kwargs in ENV_IDS.items():
         # check_env passes on it (tests/envs/test_env.py); the two pass-through wrappers
         # cost about 0.5 us per step, a sixth of a bare mj_step here.  gym.make(...,
         # disable_env_checker=False) still adds the checker.
+        # vector_entry_point: gym.make_vec(id, num_envs=B) (vectorization_mode "vector_entry_point",
+        # its default when a spec has one) builds the native vector env (envs.vector).
         register(id=_id, entry_point="puma560.envs.puma560_env:Puma560Env", kwargs=dict(_kwargs),
+                 vector_entry_point="puma560.envs.vector:Puma560VectorEnv",
                  order_enforce=False, disable_env_checker=True)
