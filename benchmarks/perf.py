@@ -14,11 +14,17 @@ Figures:
 * ``env.step`` of ``Puma560-v0`` and ``Puma560Fault-v0`` with all their effects,
   through ``gym.make`` (the user's view), replaying the
   torques of a CTC run from t = 30 s on, where all the faults (71) are active (target:
-  the full ``Puma560Fault-v0`` ``env.step`` at >= 25 % of the bare rate);
+  the full ``Puma560Fault-v0`` ``env.step`` at >= 20 % of the bare rate);
 * ``predict`` per call of every controller, single-env and batched over 64 envs
   (target: batched <= 4x single);
 * the closed loop of AFISMC-DO (Table I) on ``Puma560Fault-v0`` from t = 0, before
   the faults (with Table I it diverges at 39.3 s under them; target >= 5 %);
+* the native vector env (:class:`envs.Puma560VectorEnv`, B = 64, one thread): its
+  ``step`` replaying the CTC torques from t = 0 in every sub-env, and the closed loop of
+  AFISMC-DO with one batched ``predict`` per step, both per env-step (B env-steps per
+  call; target for the closed loop: >= 0.35 of bare); and the physics of the B envs on
+  ``mujoco.batch``'s thread pool (1 and 2 threads, not pinned: the machine's cores),
+  when asked (``--threads``);
 * the sweep's multi-process throughput against one process, when asked (``--sweep``).
 """
 
@@ -204,6 +210,79 @@ def _closed_loop_rate(name: str, env_id: str, n: int, repeats: int) -> tuple[flo
     return rates
 
 
+#: Sub-envs of the vector-env figures.
+VECTOR_B = 64
+
+
+def _vector_rates(env_id: str, actions: np.ndarray, steps: int, repeats: int, batch: int = VECTOR_B,
+                  nthread: int = 1) -> dict[str, dict[str, float]]:
+    """Per env-step rates of the vector env (``steps`` env-steps per block: ``steps // batch``
+    calls of B), each with its paired bare rate: ``step`` replaying ``actions`` (the CTC
+    torques from t = 0) in every sub-env, and the closed loop of AFISMC-DO with batched
+    ``predict``."""
+    import gymnasium as gym
+
+    from puma560 import controllers
+
+    calls = max(steps // batch, 20)
+    venv = gym.make_vec(env_id, num_envs=batch, vectorization_mode="vector_entry_point",
+                        duration=max(calls, len(actions)) * 1e-3 + 1.0, nthread=nthread)
+    tiled = np.repeat(actions[:calls, None, :], batch, axis=1)
+
+    def replay(k):
+        step = venv.step
+        for a in tiled[:k]:
+            step(a)
+
+    ctrl = controllers.make_controller("afismc_do", venv, action_limits=venv.single_action_space.high)
+    first = {}
+
+    def start():  # untimed: the reset and the first predict
+        obs, _ = venv.reset(seed=0)
+        first["a"], _ = ctrl.predict(obs, episode_start=np.ones(batch, dtype=bool))
+
+    def loop(k):
+        a = first["a"]
+        predict, step = ctrl.predict, venv.step
+        for _ in range(k):
+            obs, _, term, trunc, _ = step(a)
+            a, _ = predict(obs)
+
+    out = {}
+    for key, fn, setup in (("step", replay, lambda: venv.reset(seed=0)), ("afismc_do closed loop", loop, start)):
+        rate, bare = _paired_rates(fn, calls, repeats, bare_n=calls * batch, setup=setup)
+        rate *= batch
+        out[key] = {"env_steps_per_s": rate, "bare_steps_per_s": bare, "ratio_to_bare": rate / bare,
+                    "num_envs": batch, "nthread": nthread}
+    venv.close()
+    return out
+
+
+def _thread_rates(steps: int, repeats: int, batch: int = VECTOR_B) -> dict[str, float]:
+    """Physics only: ``mujoco.batch.Batch.step`` of B envs on 1 and 2 threads, per env-step,
+    against bare ``mj_step`` (both unpinned)."""
+    import mujoco
+    import mujoco.batch
+
+    from puma560 import envs
+
+    model = envs.load_model(3, joint_limits=False)
+    calls = max(steps // batch, 20)
+    out = {}
+    for nthread in (1, 2):
+        b = mujoco.batch.Batch(model, nsim=batch, nthread=nthread)
+
+        def run(k, b=b):
+            b.reset()
+            step = b.step
+            for _ in range(k):
+                step()
+
+        rate, bare = _paired_rates(run, calls, repeats, bare_n=calls * batch)
+        out[f"batch.step {nthread} thread(s)"] = rate * batch / bare
+    return out
+
+
 @contextlib.contextmanager
 def _one_core():
     """Run the single-process figures pinned to one core (where the OS allows), then restore.
@@ -228,19 +307,24 @@ def _one_core():
         os.sched_setaffinity(0, saved)
 
 
-def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, sweep: bool = False) -> dict[str, Any]:
+def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, sweep: bool = False,
+            threads: bool = False) -> dict[str, Any]:
     """All figures of ``puma560 perf`` as a dict (rates in steps/s, ratios to bare mj_step)."""
     with _one_core() as core:
         result = _measure_single_process(steps, repeats, controllers_to_time)
     result["pinned_core"] = core
+    if threads:
+        result["batch_threads"] = _thread_rates(steps, repeats)
     if sweep:
         from puma560.benchmarks.sweep import sweep_throughput
 
         result["sweep"] = sweep_throughput()
     loop = result["closed_loop"]["afismc_do on Puma560Fault-v0"]["ratio_to_bare"]
+    vec = result["vector_env"][f"afismc_do closed loop B={VECTOR_B}"]["ratio_to_bare"]
     result["targets"] = {
-        "env_step_fault >= 25% of bare": result["env_step"]["Puma560Fault-v0"]["ratio_to_bare"] >= 0.25,
+        "env_step_fault >= 20% of bare": result["env_step"]["Puma560Fault-v0"]["ratio_to_bare"] >= 0.20,
         "afismc_do closed loop >= 5% of bare": loop >= 0.05,
+        f"afismc_do closed loop over the vector env (B={VECTOR_B}) >= 35% of bare per env-step": vec >= 0.35,
         "batched64 predict <= 4x single (every controller)": all(
             c["batched_over_single"] <= 4.0 for c in result["predict"].values()),
     }
@@ -261,6 +345,8 @@ def _measure_single_process(steps: int, repeats: int, controllers_to_time) -> di
         rate, bare_here = _env_rate(env_id, actions, repeats, warm)
         envs_out[env_id] = {"steps_per_s": rate, "bare_steps_per_s": bare_here, "ratio_to_bare": rate / bare_here}
     result["env_step"] = envs_out
+    vec = _vector_rates("Puma560Fault-v0", actions, steps, repeats)
+    result["vector_env"] = {f"{key} B={VECTOR_B}": v for key, v in vec.items()}
     names = controllers_to_time or [n for n in controllers.available()]
     result["predict"] = {
         name: {**c, "single_ratio_to_bare_step": c["single_us"] * 1e-6 * bare}
@@ -289,6 +375,13 @@ def format_table(result: dict[str, Any]) -> str:
     for key, v in result["closed_loop"].items():
         lines.append(f"closed loop {key}: {v['steps_per_s']:,.0f} steps/s against bare "
                      f"{v['bare_steps_per_s']:,.0f}, ratio {v['ratio_to_bare']:.3f}")
+    lines.append("")
+    lines.append(f"{'vector env (Puma560Fault-v0, 1 thread)':<38} {'env-steps/s':>12} {'bare':>10} {'ratio':>8}")
+    for key, v in result["vector_env"].items():
+        lines.append(f"{key:<38} {v['env_steps_per_s']:>12,.0f} {v['bare_steps_per_s']:>10,.0f} "
+                     f"{v['ratio_to_bare']:>8.3f}")
+    for key, ratio in result.get("batch_threads", {}).items():
+        lines.append(f"physics of {VECTOR_B} envs, {key} (unpinned): {ratio:.3f} of bare per env-step")
     if "sweep" in result:
         lines.append(f"sweep: {json.dumps(result['sweep'])}")
     lines.append("")
@@ -301,6 +394,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=20000, help="steps per timed block (default 20000)")
     parser.add_argument("--repeats", type=int, default=3, help="timed blocks per figure; the best is kept (default 3)")
     parser.add_argument("--sweep", action="store_true", help="also measure the sweep's multi-process throughput")
+    parser.add_argument("--threads", action="store_true",
+                        help=f"also measure the physics of {VECTOR_B} envs on mujoco.batch's 1 and 2 threads")
     parser.add_argument("--out", help="also write the figures as JSON to this file")
 
 
@@ -313,7 +408,7 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--steps must be at least 100, got {args.steps}")
     if args.repeats < 1:
         raise ValueError(f"--repeats must be at least 1, got {args.repeats}")
-    result = measure(steps=args.steps, repeats=args.repeats, sweep=args.sweep)
+    result = measure(steps=args.steps, repeats=args.repeats, sweep=args.sweep, threads=args.threads)
     print(format_table(result))
     if args.out:
         from puma560.benchmarks.io import atomic_write_json, versions

@@ -29,6 +29,8 @@ import numba
 import numpy as np
 
 from .effects import CMD, EXT, TAU, EffectTable, effect_step
+
+mj_step = mujoco.mj_step
 from .reference import paper_reference
 
 __all__ = ["StepCore", "finish_step", "divergence_cause", "BAD_STATE_WARNINGS"]
@@ -131,9 +133,8 @@ class StepCore:
     B envs (None: the caller evaluates the effects itself, the Python path).
 
     :meth:`bind` gives the plant: (B, n) arrays ``qpos``, ``qvel``, ``qfrc`` (the
-    generalised force the kernel writes, ``qfrc_applied``), the callable ``physics()`` that
-    advances every env by one physics step, and ``sync_time()`` that loads the envs' clocks
-    into ``t`` (None where ``t`` is the clocks themselves).
+    generalised force the kernel writes, ``qfrc_applied``), and how a physics step of every
+    env is taken: one ``MjData`` (B = 1) or a callable with the clocks as an array.
     """
 
     def __init__(self, n_envs: int, active_joints: int, *, action_limits: np.ndarray, n_substeps: int,
@@ -153,25 +154,50 @@ class StepCore:
         self.lo = np.asarray(lo, dtype=np.float64)
         self.hi = np.asarray(hi, dtype=np.float64)
         self.vmax = float(divergence_velocity)
-        self.table: EffectTable | None = None
+        self._table: EffectTable | None = None
         self.qpos = self.qvel = self.qfrc = None
         self.physics: Callable[[], None] | None = None
-        self.sync_time: Callable[[], None] | None = None
+        self._model = self._data = None
 
-    def bind(self, qpos: np.ndarray, qvel: np.ndarray, qfrc: np.ndarray, physics: Callable[[], None],
-             sync_time: Callable[[], None] | None = None, t: np.ndarray | None = None) -> None:
-        """The plant of the B envs (see the class); ``t``: the envs' clocks as a (B,) array
-        (then ``sync_time`` is not needed)."""
+    def bind(self, qpos: np.ndarray, qvel: np.ndarray, qfrc: np.ndarray, physics: Callable[[], None] | None = None,
+             *, t: np.ndarray | None = None, model: mujoco.MjModel | None = None,
+             data: mujoco.MjData | None = None) -> None:
+        """The plant of the B envs: (B, n) views ``qpos``, ``qvel``, ``qfrc`` and either
+        ``physics()`` with ``t``, the envs' clocks as a (B,) array (a ``mujoco.batch.Batch``:
+        its ``step`` and bound ``time``), or (B = 1) ``model`` and ``data``: then a physics
+        step is ``mujoco.mj_step(model, data)`` and ``t[0]`` is loaded from ``data.time``."""
         self.qpos, self.qvel, self.qfrc = qpos, qvel, qfrc
-        self.physics, self.sync_time = physics, sync_time
+        self.physics = physics
+        self._model, self._data = model, data
         if t is not None:
             self.t = t
+        self._pack()
+
+    @property
+    def table(self) -> EffectTable | None:
+        """The effect table of the B envs (None: the caller evaluates the effects)."""
+        return self._table
+
+    @table.setter
+    def table(self, table: EffectTable | None) -> None:
+        self._table = table
+        self._pack()
+
+    def _pack(self) -> None:
+        # the kernels' arguments, packed once (a step then unpacks one tuple per call)
+        table = self._table if self._table is not None else _EMPTY
+        head = (self.limits, self.t, self.qpos, self.qvel, table.codes, table.params, table.state, table.seg,
+                table.aux)
+        self._effect_args = head + (self.eff, self.qfrc, self.clipped)
+        self._effect_args_sub = head + (self.eff_sub, self.qfrc, self.clipped)
+        self.finish_args = (self.qpos, self.qvel, self.omega, self.ref, self.t_after, self.eff, self.scale,
+                            self.lo, self.hi, self.vmax)
 
     def effects(self, action: np.ndarray, eff: np.ndarray, table: EffectTable | None = None) -> None:
         """The clipped command and the effects of ``table`` (default: :attr:`table`, or none)
         at the times ``t``, into ``eff`` and ``qfrc``: :func:`envs.effects.effect_step`."""
         if table is None:
-            table = self.table if self.table is not None else _EMPTY
+            table = self._table if self._table is not None else _EMPTY
         effect_step(action, self.limits, self.t, self.qpos, self.qvel, table.codes, table.params, table.state,
                     table.seg, table.aux, eff, self.qfrc, self.clipped)
 
@@ -179,35 +205,47 @@ class StepCore:
                 before: Callable[[], None] | None = None) -> bool:
         """The physics of one control step of the B envs under ``action`` (B, n), N m.
 
-        At each of the ``n_substeps`` physics steps: the clocks (``sync_time``), the
-        caller's ``before()`` (the single env's payload schedule), the effects at the step's
-        start (``effects(command, eff)``, default :meth:`effects`), then ``physics()``.  The
-        torques of ``eff`` (TAU, FRICTION, EXT) are the mean over the sub-steps; the command
-        and the fault profile are the first sub-step's.  Returns False, before any physics,
-        if an action is not finite (``clipped`` reads -1 for that env).
+        At each of the ``n_substeps`` physics steps: the clocks, the caller's ``before()``
+        (the single env's payload schedule), the effects at the step's start
+        (``effects(command, eff)``, default the table's by :func:`envs.effects.effect_step`),
+        then the physics.  The torques of ``eff`` (TAU, FRICTION, EXT) are the mean over the
+        sub-steps; the command and the fault profile are the first sub-step's.  Returns
+        False, before any physics, if an action is not finite (``clipped`` reads -1 there).
         """
-        effects = self.effects if effects is None else effects
-        eff = self.eff
-        if self.sync_time is not None:
-            self.sync_time()
+        d = self._data
+        if d is not None:
+            self.t[0] = d.time
         if before is not None:
             before()
-        effects(action, eff)
-        if self.clipped.min() < 0:
+        if effects is None:
+            effect_step(action, *self._effect_args)
+        else:
+            effects(action, self.eff)
+        clipped = self.clipped
+        if (clipped[0] if self.n_envs == 1 else clipped.min()) < 0:
             return False
-        physics = self.physics
-        physics()
+        if d is not None:
+            mj_step(self._model, d)
+        else:
+            self.physics()
         n_sub = self.n_substeps
         if n_sub > 1:  # report the mean over the control period
-            cmd, sub = eff[:, CMD].copy(), self.eff_sub
+            eff, sub = self.eff, self.eff_sub
+            cmd = eff[:, CMD].copy()
             acc = eff[:, TAU : EXT + 1].copy()
             for _ in range(1, n_sub):
-                if self.sync_time is not None:
-                    self.sync_time()
+                if d is not None:
+                    self.t[0] = d.time
                 if before is not None:
                     before()
-                effects(cmd, sub)
-                physics()
+                if effects is None:
+                    effect_step(cmd, *self._effect_args_sub)
+                else:
+                    effects(cmd, sub)
+                if d is not None:
+                    mj_step(self._model, d)
+                else:
+                    self.physics()
                 acc = acc + sub[:, TAU : EXT + 1]
             eff[:, TAU : EXT + 1] = acc / n_sub
         return True
@@ -215,8 +253,7 @@ class StepCore:
     def finish(self, rows: np.ndarray) -> np.ndarray:
         """:func:`finish_step` of the B envs at the times ``t_after`` into ``rows`` (B, 12, n);
         returns ``out`` (B, 3)."""
-        finish_step(self.qpos, self.qvel, self.omega, self.ref, self.t_after, self.eff, self.scale, self.lo,
-                    self.hi, self.vmax, rows, self.out)
+        finish_step(*self.finish_args, rows, self.out)
         return self.out
 
     def diverged_rows(self, last_obs: np.ndarray, ids: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -127,7 +127,7 @@ __all__ = [
     "forcing_hz",
 ]
 
-_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 _INF = math.inf
 
 

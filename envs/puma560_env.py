@@ -45,7 +45,6 @@ GENEROUS_TORQUE_LIMITS.flags.writeable = False
 _FIELDS = ("q", "qd", "q_d", "qd_d", "qdd_d")
 
 _F64 = np.dtype(np.float64)
-mj_step = mujoco.mj_step
 
 
 def observation_slices(n: int) -> dict[str, slice]:
@@ -360,6 +359,7 @@ class Puma560Env(EffectHost, gym.Env):
         self._q_hi = (JOINT_LIMITS[:n, 1] + math.pi).tolist()
         self._lo, self._hi_q = np.array(self._q_lo), np.array(self._q_hi)
         self._obs_size = 5 * n
+        self._rows_shape = (1, 12, n)
         self._divergence_reward = -self.tracking_weight * 10.0 * n
         self._time_tolerance = 0.5 * self.physics_dt
         self._bind_data()
@@ -463,9 +463,8 @@ class Puma560Env(EffectHost, gym.Env):
             given, action = action, np.array(self._action_values(action))
         else:
             given = action
-        core = self._core
-        if not core.advance(action.reshape(1, -1), self._slow_effects,
-                            self._due_payloads if self._payload_pending else None):
+        if not self._advance(action.reshape(1, -1), self._slow_effects,
+                             self._due_payloads if self._payload_pending else None):
             raise ValueError(f"action must be finite (N*m), got {given!r}")
         k = self._step_count = self._step_count + 1
         return self._finish(k, k * self.control_dt)
@@ -508,12 +507,13 @@ class Puma560Env(EffectHost, gym.Env):
 
     def _finish(self, k: int, t: float):
         """Observation, reward and info after the physics of step ``k`` (time ``t``)."""
-        core = self._core
-        rows = np.empty((1, 12, self.active_joints))  # the observation and info's arrays: fresh per step
-        if core.omega[0] != core.omega[0]:  # NaN: a custom reference
-            core.ref[0] = self._reference(t)
-        core.t_after[0] = t
-        err2, cost, ok = core.finish(rows)[0].tolist()
+        rows = np.empty(self._rows_shape)  # the observation and info's arrays: fresh per step
+        if self._custom_reference:
+            self._core.ref[0] = self._reference(t)
+        self._t_after[0] = t
+        out = self._fout
+        finish_step(*self._finish_args, rows, out)
+        err2, cost, ok = out[0].tolist()
         if not ok or k == 1 or abs(self.data.time - t) > self._time_tolerance:
             # the bounds, the step-1 warning test or the clock: the full test decides
             qpos, qvel = self._qpos.tolist(), self._qvel.tolist()
@@ -694,7 +694,7 @@ class Puma560Env(EffectHost, gym.Env):
 
     #: Attributes derived from ``self.data`` and the effects, rebuilt after unpickling.
     _DERIVED = ("_qpos", "_qvel", "_qfrc", "_qpos2", "_qvel2", "_qfrc2", "_core", "_eff", "_tbuf", "_clipped",
-                "_step_impl", "_slow_effects")
+                "_step_impl", "_slow_effects", "_advance", "_t_after", "_finish_args", "_fout")
 
     def _bind_data(self) -> None:
         # The numeric core of one env (envs.core.StepCore, B = 1), on views into self.data
@@ -706,13 +706,9 @@ class Puma560Env(EffectHost, gym.Env):
         core = self._core = StepCore(1, n, action_limits=self._limits2, n_substeps=self.n_substeps,
                                      scale=self._scale, lo=self._lo, hi=self._hi_q,
                                      divergence_velocity=self.divergence_velocity)
-        tbuf = core.t
-
-        def sync_time():  # the physics sub-step's start time: info's fault_profile (the first one's)
-            tbuf[0] = d.time
-
-        core.bind(self._qpos2, self._qvel2, self._qfrc2, lambda: mj_step(m, d), sync_time)
+        core.bind(self._qpos2, self._qvel2, self._qfrc2, model=m, data=d)
         self._eff, self._tbuf, self._clipped = core.eff, core.t, core.clipped
+        self._advance, self._t_after = core.advance, core.t_after
         self._on_effects_changed()
 
     @property
@@ -744,6 +740,8 @@ class Puma560Env(EffectHost, gym.Env):
         core = self._core
         core.table = EffectTable([groups]) if kernel else None
         core.omega[0] = self._reference.omega if isinstance(self._reference, PaperReference) else math.nan
+        self._custom_reference = not isinstance(self._reference, PaperReference)
+        self._finish_args, self._fout = core.finish_args, core.out
         self._slow_effects = None if kernel else self._effects
         inner = type(self)._step
         self._step_impl = inner if self._sensing() is None else _measured_step(inner)

@@ -102,6 +102,9 @@ class Puma560VectorEnv(VectorEnv):
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    _INFO_KEYS = ("t", "tracking_error", "commanded_torque", "applied_torque", "fault_torque", "friction_torque",
+                  "disturbance_torque", "fault_profile", "fault_active", "action_clipped", "diverged",
+                  "divergence_cause", "reward_tracking", "reward_torque")
 
     def __init__(self, num_envs: int = 1, *, nthread: int = 1, **kwargs: Any):
         B = _count(num_envs, "num_envs", 1)
@@ -149,6 +152,8 @@ class Puma560VectorEnv(VectorEnv):
         self._autoreset = np.zeros(B, dtype=bool)
         self._action = np.zeros((B, n))
         self._all = np.ones(B, dtype=bool)
+        self._no_causes = np.full(B, None, dtype=object)
+        self._mask_keys = [f"_{key}" for key in self._INFO_KEYS]
         template.close()
 
     @staticmethod
@@ -220,7 +225,7 @@ class Puma560VectorEnv(VectorEnv):
         diverged = (out[:, 2] == 0.0) | (self._warning_counts != 0).any(axis=1)
         if any_reset:
             diverged &= ~resetting
-        causes = np.full(B, None, dtype=object)
+        causes = self._no_causes.copy()
         if diverged.any():
             ids = np.flatnonzero(diverged)
             drows, dout = core.diverged_rows(self._last_obs[ids], ids)
@@ -232,8 +237,7 @@ class Puma560VectorEnv(VectorEnv):
         r_track = -self.tracking_weight * out[:, 0]
         r_torque = -self.torque_weight * out[:, 1]
         reward = r_track + r_torque
-        obs = rows[:, :5].reshape(B, 5 * n)
-        self._last_obs = obs.copy()
+        obs = self._last_obs = rows[:, :5].reshape(B, 5 * n)  # a copy (rows[:, :5] is not contiguous)
         truncated = (k >= self.max_steps) & ~diverged
         terminated = diverged
         if diverged.any():
@@ -270,9 +274,7 @@ class Puma560VectorEnv(VectorEnv):
                     info[key][ids] = None if key == "divergence_cause" else 0
                     info["_" + key] = stepped
         else:
-            mask = self._all.copy()
-            for key in list(info):
-                info["_" + key] = mask
+            info.update(zip(self._mask_keys, [self._all.copy()] * len(self._mask_keys)))
         self._autoreset = terminated | truncated
         return obs, reward, terminated, truncated, info
 
