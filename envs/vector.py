@@ -24,6 +24,7 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import mujoco.batch
+import numba
 import numpy as np
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -40,6 +41,29 @@ __all__ = ["Puma560VectorEnv"]
 #: Keys of a step's info that a reset's info also has (the others are masked out for the
 #: sub-envs that reset on a step, Gymnasium's ``_key`` masks).
 _RESET_KEYS = ("t", "tracking_error", "fault_profile", "fault_active", "diverged")
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _outcome(out, warnings, steps, max_steps, tracking_weight, torque_weight, resetting, reward, r_track, r_torque,
+             diverged, truncated):
+    """The end and reward of each sub-env's step from :func:`envs.core.finish_step`'s sums
+    ``out`` (B, 3) and MuJoCo's bad-state warning counters ``warnings`` (B, 3): diverged
+    where a bound was passed or MuJoCo reset the simulation (not for the sub-envs
+    ``resetting`` this step); truncated at ``max_steps`` unless diverged; the reward terms
+    of :class:`envs.Puma560Env`, ``-tracking_weight sum(e^2)`` and ``-torque_weight
+    sum((u / tau_puma)^2)``, and their sum.  Returns the number of diverged sub-envs."""
+    count = 0
+    for b in range(out.shape[0]):
+        bad = out[b, 2] == 0.0 or warnings[b, 0] != 0 or warnings[b, 1] != 0 or warnings[b, 2] != 0
+        if resetting[b]:
+            bad = False
+        diverged[b] = bad
+        truncated[b] = steps[b] >= max_steps and not bad
+        r_track[b] = -tracking_weight * out[b, 0]
+        r_torque[b] = -torque_weight * out[b, 1]
+        reward[b] = r_track[b] + r_torque[b]
+        count += bad
+    return count
 
 
 class _SubEnv(EffectHost):
@@ -221,27 +245,22 @@ class Puma560VectorEnv(VectorEnv):
         t = k * self.control_dt
         core.t_after[:] = t
         rows = np.empty((B, 12, n))
-        out = core.finish(rows)
-        diverged = (out[:, 2] == 0.0) | (self._warning_counts != 0).any(axis=1)
-        if any_reset:
-            diverged &= ~resetting
+        reward, r_track, r_torque = np.empty(B), np.empty(B), np.empty(B)
+        diverged, truncated = np.empty(B, dtype=bool), np.empty(B, dtype=bool)
+        n_diverged = _outcome(core.finish(rows), self._warning_counts, k, self.max_steps, self.tracking_weight,
+                              self.torque_weight, resetting, reward, r_track, r_torque, diverged, truncated)
         causes = self._no_causes.copy()
-        if diverged.any():
+        if n_diverged:
             ids = np.flatnonzero(diverged)
             drows, dout = core.diverged_rows(self._last_obs[ids], ids)
             rows[ids] = drows
-            out = out.copy()
-            out[ids, :2] = dout[:, :2]
-            for j, b in enumerate(ids):
+            r_track[ids] = -self.tracking_weight * dout[:, 0]
+            r_torque[ids] = -self.torque_weight * dout[:, 1]
+            reward[ids] = self._divergence_reward
+            for b in ids.tolist():
                 causes[b] = self._divergence_cause(b, float(t[b]))
-        r_track = -self.tracking_weight * out[:, 0]
-        r_torque = -self.torque_weight * out[:, 1]
-        reward = r_track + r_torque
         obs = self._last_obs = rows[:, :5].reshape(B, 5 * n)  # a copy (rows[:, :5] is not contiguous)
-        truncated = (k >= self.max_steps) & ~diverged
         terminated = diverged
-        if diverged.any():
-            reward[diverged] = self._divergence_reward
         info = {
             "t": t,
             "tracking_error": rows[:, 5],
