@@ -6,7 +6,7 @@ model (3 joints, joint limits off), measured in the same process.  The env-step 
 closed-loop figures time a bare block right before each of their own blocks and
 divide best by best (their ``bare_steps_per_s``); the ``predict`` costs use the bare
 rate measured at the start.  Each rate is the best of ``repeats`` timed blocks (the
-least disturbed one).
+least disturbed one), by the process's CPU time unless ``--clock wall``.
 
 Figures:
 
@@ -44,13 +44,22 @@ HELP = "measure speed as ratios to bare mujoco.mj_step in the same run"
 __all__ = ["measure", "format_table", "main", "add_arguments"]
 
 
+#: The clocks of ``--clock``: ``cpu``, the process's CPU time (the default: on a shared
+#: machine the time other processes take the core is not counted, while the cache and
+#: memory contention they cause still is), or ``wall``, elapsed time.  The single-process
+#: figures run on one thread (``mujoco.batch`` with ``nthread=1``), so both measure the
+#: same work; the thread-pool figure (``--threads``) is always elapsed time.
+CLOCKS = {"cpu": time.process_time, "wall": time.perf_counter}
+_clock = time.process_time
+
+
 def _best_rate(fn, n: int, repeats: int) -> float:
     """Best calls/s of ``fn(n)`` (which performs n operations) over ``repeats`` blocks."""
     best = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = _clock()
         fn(n)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, _clock() - t0)
     return n / best
 
 
@@ -96,11 +105,11 @@ def _paired_rates(fn, n: int, repeats: int, bare_n: int | None = None, setup=Non
     for _ in range(repeats):
         if setup is not None:
             setup()
-        t0 = time.perf_counter()
+        t0 = _clock()
         bare_run(bare_n)
-        t1 = time.perf_counter()
+        t1 = _clock()
         fn(n)
-        t2 = time.perf_counter()
+        t2 = _clock()
         best_b, best_t = min(best_b, t1 - t0), min(best_t, t2 - t1)
     return n / best_t, bare_n / best_b
 
@@ -266,6 +275,7 @@ def _thread_rates(steps: int, repeats: int, batch: int = VECTOR_B) -> dict[str, 
 
     from puma560 import envs
 
+    global _clock
     model = envs.load_model(3, joint_limits=False)
     calls = max(steps // batch, 20)
     out = {}
@@ -278,7 +288,11 @@ def _thread_rates(steps: int, repeats: int, batch: int = VECTOR_B) -> dict[str, 
             for _ in range(k):
                 step()
 
-        rate, bare = _paired_rates(run, calls, repeats, bare_n=calls * batch)
+        saved, _clock = _clock, time.perf_counter  # threads: elapsed time
+        try:
+            rate, bare = _paired_rates(run, calls, repeats, bare_n=calls * batch)
+        finally:
+            _clock = saved
         out[f"batch.step {nthread} thread(s)"] = rate * batch / bare
     return out
 
@@ -308,11 +322,19 @@ def _one_core():
 
 
 def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, sweep: bool = False,
-            threads: bool = False) -> dict[str, Any]:
+            threads: bool = False, clock: str = "cpu") -> dict[str, Any]:
     """All figures of ``puma560 perf`` as a dict (rates in steps/s, ratios to bare mj_step)."""
-    with _one_core() as core:
-        result = _measure_single_process(steps, repeats, controllers_to_time)
+    global _clock
+    if clock not in CLOCKS:
+        raise ValueError(f"clock must be one of {sorted(CLOCKS)}, got {clock!r}")
+    saved, _clock = _clock, CLOCKS[clock]
+    try:
+        with _one_core() as core:
+            result = _measure_single_process(steps, repeats, controllers_to_time)
+    finally:
+        _clock = saved
     result["pinned_core"] = core
+    result["clock"] = clock
     if threads:
         result["batch_threads"] = _thread_rates(steps, repeats)
     if sweep:
@@ -362,7 +384,9 @@ def format_table(result: dict[str, Any]) -> str:
     bare = result["bare_mj_step_per_s"]
     core = result.get("pinned_core")
     where = f", pinned to core {core}" if core is not None else ""
-    lines = [f"bare mujoco.mj_step (the envs' 3-joint model{where}): {bare:,.0f} steps/s  (ratio 1.000)", ""]
+    clock = result.get("clock", "wall")
+    lines = [f"bare mujoco.mj_step (the envs' 3-joint model{where}; {clock} clock): {bare:,.0f} steps/s  (ratio 1.000)",
+             ""]
     lines.append(f"{'env.step':<38} {'steps/s':>12} {'bare':>10} {'ratio':>8}")
     for key, v in result["env_step"].items():
         lines.append(f"{key:<38} {v['steps_per_s']:>12,.0f} {v['bare_steps_per_s']:>10,.0f} {v['ratio_to_bare']:>8.3f}")
@@ -394,6 +418,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=20000, help="steps per timed block (default 20000)")
     parser.add_argument("--repeats", type=int, default=3, help="timed blocks per figure; the best is kept (default 3)")
     parser.add_argument("--sweep", action="store_true", help="also measure the sweep's multi-process throughput")
+    parser.add_argument("--clock", choices=sorted(CLOCKS), default="cpu",
+                        help="cpu: the process's CPU time (default; robust to other processes on a shared "
+                             "machine); wall: elapsed time")
     parser.add_argument("--threads", action="store_true",
                         help=f"also measure the physics of {VECTOR_B} envs on mujoco.batch's 1 and 2 threads")
     parser.add_argument("--out", help="also write the figures as JSON to this file")
@@ -408,7 +435,8 @@ def main(args: argparse.Namespace) -> int:
         raise ValueError(f"--steps must be at least 100, got {args.steps}")
     if args.repeats < 1:
         raise ValueError(f"--repeats must be at least 1, got {args.repeats}")
-    result = measure(steps=args.steps, repeats=args.repeats, sweep=args.sweep, threads=args.threads)
+    result = measure(steps=args.steps, repeats=args.repeats, sweep=args.sweep, threads=args.threads,
+                     clock=getattr(args, "clock", "cpu"))
     print(format_table(result))
     if args.out:
         from puma560.benchmarks.io import atomic_write_json, versions

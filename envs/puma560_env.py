@@ -236,6 +236,18 @@ class Puma560Env(EffectHost, gym.Env):
     * ``Puma560-v0``: friction (68) and load disturbance (69), no faults.
     * ``Puma560Fault-v0``: the same plus the faults (71).
 
+    ``gym.make_vec(id, num_envs=B, vectorization_mode="vector_entry_point")`` gives B of
+    them in one :class:`envs.vector.Puma560VectorEnv`, each sub-env bit for bit this env.
+
+    ## Implementation
+
+    The numbers of a step, the effects (6), (68), (69), (71) at each physics sub-step, the
+    observation with the reference (70), the reward terms and the divergence bounds, come
+    from the numeric core :class:`envs.core.StepCore` with B = 1, the core of the vector env
+    too.  This class adds what is per-env Python: the measurement model and sensor faults,
+    user-defined effects (the Python path, :meth:`_python_effects`), the payload schedule,
+    rendering, and MuJoCo's step-1 and clock tests of a reset simulation.
+
     ## Version history
 
     * v0: initial release.

@@ -51,19 +51,23 @@ def _outcome(out, warnings, steps, max_steps, tracking_weight, torque_weight, re
     where a bound was passed or MuJoCo reset the simulation (not for the sub-envs
     ``resetting`` this step); truncated at ``max_steps`` unless diverged; the reward terms
     of :class:`envs.Puma560Env`, ``-tracking_weight sum(e^2)`` and ``-torque_weight
-    sum((u / tau_puma)^2)``, and their sum.  Returns the number of diverged sub-envs."""
+    sum((u / tau_puma)^2)``, and their sum.  Returns the numbers of diverged and of ended
+    (diverged or truncated) sub-envs."""
     count = 0
+    ended = 0
     for b in range(out.shape[0]):
         bad = out[b, 2] == 0.0 or warnings[b, 0] != 0 or warnings[b, 1] != 0 or warnings[b, 2] != 0
         if resetting[b]:
             bad = False
         diverged[b] = bad
-        truncated[b] = steps[b] >= max_steps and not bad
+        end = steps[b] >= max_steps and not bad and not resetting[b]
+        truncated[b] = end
         r_track[b] = -tracking_weight * out[b, 0]
         r_torque[b] = -torque_weight * out[b, 1]
         reward[b] = r_track[b] + r_torque[b]
         count += bad
-    return count
+        ended += bad or end
+    return count, ended
 
 
 class _SubEnv(EffectHost):
@@ -174,6 +178,8 @@ class Puma560VectorEnv(VectorEnv):
         self._last_obs = np.zeros((B, 5 * n))
         self._needs_reset = np.ones(B, dtype=bool)  # before the first reset: ResetNeeded
         self._autoreset = np.zeros(B, dtype=bool)
+        self._any_autoreset = False
+        self._any_needs_reset = True
         self._action = np.zeros((B, n))
         self._all = np.ones(B, dtype=bool)
         self._no_causes = np.full(B, None, dtype=object)
@@ -225,16 +231,17 @@ class Puma560VectorEnv(VectorEnv):
         ids = np.flatnonzero(mask)
         obs, info = self._reset_envs(ids, seeds)
         self._autoreset[ids] = False
+        self._any_autoreset = bool(self._autoreset.any())
         return obs, info
 
     def step(self, actions):
-        if self._needs_reset.any():
+        if self._any_needs_reset:
             raise gym.error.ResetNeeded(f"call reset() before step() (sub-envs {np.flatnonzero(self._needs_reset).tolist()})")
         B, n = self.num_envs, self.active_joints
         action = self._as_actions(actions)
         core = self._core
         resetting = self._autoreset
-        any_reset = resetting.any()
+        any_reset = self._any_autoreset
         if any_reset:  # their action is ignored: they are reset after the physics
             action = action.copy()
             action[resetting] = 0.0
@@ -247,7 +254,7 @@ class Puma560VectorEnv(VectorEnv):
         rows = np.empty((B, 12, n))
         reward, r_track, r_torque = np.empty(B), np.empty(B), np.empty(B)
         diverged, truncated = np.empty(B, dtype=bool), np.empty(B, dtype=bool)
-        n_diverged = _outcome(core.finish(rows), self._warning_counts, k, self.max_steps, self.tracking_weight,
+        n_diverged, n_ended = _outcome(core.finish(rows), self._warning_counts, k, self.max_steps, self.tracking_weight,
                               self.torque_weight, resetting, reward, r_track, r_torque, diverged, truncated)
         causes = self._no_causes.copy()
         if n_diverged:
@@ -295,6 +302,7 @@ class Puma560VectorEnv(VectorEnv):
         else:
             info.update(zip(self._mask_keys, [self._all.copy()] * len(self._mask_keys)))
         self._autoreset = terminated | truncated
+        self._any_autoreset = n_ended > 0
         return obs, reward, terminated, truncated, info
 
     def close_extras(self, **kwargs: Any) -> None:
@@ -345,6 +353,7 @@ class Puma560VectorEnv(VectorEnv):
             self._core.table = EffectTable([sub.groups() for sub in self._subs])
             self._steps[ids] = 0
             self._needs_reset[ids] = False
+            self._any_needs_reset = bool(self._needs_reset.any())
         obs = self._last_obs.copy()
         mask = np.zeros(B, dtype=bool)
         mask[ids] = True

@@ -232,3 +232,12 @@ def test_bad_actions_and_step_before_reset():
         venv.step([["a", "b", "c"]] * 2)
     with pytest.raises(ValueError, match="seed"):
         venv.reset(seed=[1])
+
+
+def test_docstring_example():
+    import doctest
+
+    from puma560.envs import vector
+
+    result = doctest.testmod(vector, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0
