@@ -127,6 +127,9 @@ __all__ = [
     "forcing_hz",
 ]
 
+# inline="always": numba inlines each type's function into _evaluate and effect_step (its IR,
+# before LLVM), which spares a call with six array arguments per effect and env; the same
+# IEEE operations in the same order, so the same bits (tests/envs/golden.py).
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 _INF = math.inf
 
