@@ -243,7 +243,7 @@ def _vector_rates(env_id: str, actions: np.ndarray, steps: int, repeats: int, ba
         for a in tiled[:k]:
             step(a)
 
-    ctrl = controllers.make_controller("afismc_do", venv, action_limits=venv.single_action_space.high)
+    ctrl = controllers.make_controller("afismc_do", venv)
     first = {}
 
     def start():  # untimed: the reset and the first predict

@@ -206,7 +206,9 @@ def make_controller(
                 f"Observation layout mismatch. Expected (5 x {active_joints},) = ({5 * active_joints},), found {shape}"
             )
         if "action_limits" not in values:
-            high = getattr(getattr(env, "action_space", None), "high", None)
+            # a gymnasium VectorEnv: the limits of one env (its action_space is batched)
+            space = getattr(env, "single_action_space", None) or getattr(env, "action_space", None)
+            high = getattr(space, "high", None)
             if high is not None:
                 values["action_limits"] = np.array(high, dtype=np.float64).reshape(-1)
         measurement = getattr(getattr(env, "unwrapped", None), "measurement", None)

@@ -181,7 +181,8 @@ def test_a_batched_controller_closes_the_loop_as_single_ones():
 
     B, steps = 3, 200
     venv = _make_vec("Puma560Fault-v0", B, duration=1.0)
-    ctrl = controllers.make_controller("afismc_do", venv, action_limits=venv.single_action_space.high)
+    ctrl = controllers.make_controller("afismc_do", venv)  # the limits of one env (single_action_space)
+    assert ctrl.action_limits.tolist() == venv.single_action_space.high.tolist()
     obs, _ = venv.reset(seed=0)
     start = np.ones(B, dtype=bool)
     vec_obs = []
