@@ -237,9 +237,9 @@ def test_committed_tuned_params_record_the_procedure():
     assert len(suite) >= 16
     for j in (1, 2, 3):
         assert any(f["type"] == "gain" and f["joint"] == j and f["value"] <= 0.2 for s in suite for f in s["faults"])
-    # every controller has a tuned (generous) set; tuned_puma at least AFISMC-DO (the issue's
-    # PUMA-limits criterion); every entry present comes from a study of >= 150 trials
-    assert set(tune.SEARCH_SPACE) <= set(table) and "afismc_do" in table["tuned_puma"]
+    # every controller has a tuned (generous) and a tuned_puma set, each from a study of >= 150
+    # trials (issue 15: both modes, one procedure)
+    assert set(tune.SEARCH_SPACE) <= set(table) and set(tune.SEARCH_SPACE) <= set(table["tuned_puma"])
     for set_name, entries in (("tuned", table), ("tuned_puma", table["tuned_puma"])):
         for name in (n for n in tune.SEARCH_SPACE if n in entries):
             m = meta["sets"][set_name][name]
@@ -247,6 +247,19 @@ def test_committed_tuned_params_record_the_procedure():
             assert m["suite"] == [s["name"] for s in suite]
             lo_hi = tune.SEARCH_SPACE[name]
             assert all(lo_hi[k][0] <= v <= lo_hi[k][1] for k, v in entries[name].items())
+
+
+def test_committed_pareto_points_are_those_of_the_committed_tune():
+    # benchmarks/tune_pareto.json (puma560 tune --pareto-file): one list per study of
+    # controllers/tuned_params.json, with one point per complete trial
+    table = json.loads(controllers.TUNED_PARAMS_PATH.read_text())
+    points = json.loads(tune.PARETO_PATH.read_text())["studies"]
+    studies = {m["study"]: m for t in table["_meta"]["sets"].values() for m in t.values()}
+    assert set(points) == set(studies)
+    for name, rows in points.items():
+        assert len(rows) == studies[name]["complete"]
+        assert studies[name]["best_trial"] in [r[0] for r in rows]
+        assert all(r[1] > 0 and r[2] >= 0 for r in rows)
 
 
 def test_validation_section_renders_the_summary_and_the_paper_ordering():
