@@ -339,11 +339,11 @@ def evaluate(
     *,
     seed: int | None = 0,
     duration: float | None = None,
-    record: bool = True,
+    record: bool | None = None,
     progress: bool = False,
     policy_name: str | None = None,
     env_kwargs: dict[str, Any] | None = None,
-) -> EpisodeResult:
+) -> EpisodeResult | list[EpisodeResult]:
     """Run one deterministic episode and return its trajectories.
 
     Parameters
@@ -352,18 +352,22 @@ def evaluate(
         SB3 ``PolicyPredictor``; an unbatched observation ``(5 n,)`` is passed and an
         action ``(n,)`` (or ``(1, n)``) is expected.  ``episode_start=np.array([True])``
         on the first step resets a controller's (or a recurrent policy's) state.
-    env : gymnasium.Env or str
+    env : gymnasium.Env, str or list of gymnasium.Env
         An env instance (stepped through its wrappers) or a registered id, made with
-        ``env_kwargs`` (and ``duration``) by :func:`make_env` and closed afterwards.
-    seed : int or None
-        Passed to ``env.reset(seed=seed)``.  Same seed, same trajectory, bit for bit.
+        ``env_kwargs`` (and ``duration``) by :func:`make_env` and closed afterwards.  A list
+        of envs is a batch: one episode on each with the one batched policy
+        (:func:`evaluate_batch`, ``record=False``), and a list of results is returned.
+    seed : int, None or list
+        Passed to ``env.reset(seed=seed)``.  Same seed, same trajectory, bit for bit.  With
+        a batch, one seed per env (or one for all).
     duration : float, optional
         Episode length in s.  With an id it is the env's ``duration``; with an instance
         the loop stops after ``round(duration / control_dt)`` steps (or earlier if the
         env ends the episode).
-    record : bool
-        True: record every array and the policy's signals.  False: only what the metrics
-        need (``t, q, qd, q_d, qd_d, tau, fault_profile, fault_active``).
+    record : bool, optional
+        True (the default for one env): record every array and the policy's signals.  False
+        (the only choice, and the default, for a batch): only what the metrics need
+        (``t, q, qd, q_d, qd_d, tau, fault_profile, fault_active``).
     progress : bool or dict
         Show a tqdm bar (updated every 500 steps); a dict gives extra tqdm arguments
         (e.g. ``{"position": 1}`` for one bar per worker process).
@@ -374,8 +378,18 @@ def evaluate(
 
     Returns
     -------
-    EpisodeResult
+    EpisodeResult, or a list of them for a batch
     """
+    if isinstance(env, (list, tuple)):
+        if record:  # None: the batch default
+            raise ValueError("evaluate: a batch of envs records only what the metrics need: pass record=False "
+                             "(or evaluate each env alone)")
+        if duration is not None or env_kwargs or progress:
+            raise ValueError("evaluate: duration, env_kwargs and progress are for one env; a batch runs each env "
+                             "to its own end")
+        seeds = list(seed) if isinstance(seed, (list, tuple)) else [seed] * len(env)
+        return evaluate_batch(policy, list(env), seeds=seeds, policy_name=policy_name)
+    record = True if record is None else bool(record)
     own_env = isinstance(env, str)
     env_id = env if own_env else getattr(getattr(env, "spec", None), "id", None) or type(getattr(env, "unwrapped", env)).__name__
     if own_env:
