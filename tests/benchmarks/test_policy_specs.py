@@ -128,12 +128,13 @@ def test_example_through_sweep_with_policy_kwargs(tmp_path):
         rows = [r for r in csv.DictReader(fh) if r["policy"] == SPEC]
     assert len(rows) == 2
     # each row is the run of make(env, Kp=3000) on that row's scenario and episode seed
-    from puma560.benchmarks.sweep import _make_env
+    from puma560.benchmarks.executor import build_env
+    from puma560.benchmarks.sweep import task_spec
     from examples.my_controller import make
 
     for r in rows:
         scen = json.loads(r["scenario"])
-        env = _make_env(scen, 0.2)
+        env = build_env(task_spec({"scenario": scen, "policy": "pid", "duration": 0.2, "episode_seed": 0}))
         m = episode_metrics(evaluate(make(env, Kp=3000.0), env, seed=int(r["episode_seed"])))
         env.close()
         assert float(r["rmse_1"]) == pytest.approx(m["rmse"][0], rel=1e-12)

@@ -9,7 +9,7 @@
 * bad ``--out``, ``--seed``, corrupt JSON files: exit 2 with one line naming them.
 
 The tests that run the CLI in another process make its timing deterministic with the
-sweep's test hook ``PUMA560_SWEEP_TEST_PAUSE="K:DIR"`` (benchmarks/sweep.py): the child
+sweep's test hook ``PUMA560_SWEEP_TEST_PAUSE="K:DIR"`` (benchmarks/sweep/run.py): the child
 writes exactly K rows, creates ``DIR/paused`` and waits (holding its lock) until the test
 creates ``DIR/resume`` or interrupts it.  The child's SIGINT is reset to the default
 (``preexec_fn``), since a background job of a non-interactive shell starts with SIGINT
@@ -33,11 +33,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from puma560.benchmarks import io, sweep, sweep_report
+from puma560.benchmarks import executor, io, sweep
+from puma560.benchmarks.sweep import report as sweep_report
 from puma560.benchmarks.cli import main as cli_main
 from puma560.benchmarks.sweep import DETERMINISTIC_COLUMNS, ResultsRepairWarning, read_results, run_sweep
 
-ROOT = Path(sweep.__file__).resolve().parent.parent
+ROOT = Path(io.__file__).resolve().parent.parent
 POLICIES = ["pid", "ctc"]
 N = 3
 DURATION = 0.02
@@ -271,7 +272,7 @@ def test_a_policy_that_emits_nan_is_recorded_in_its_row(tmp_path, small_sweep, m
     out, rows, text = small_sweep
     scen = sweep.make_scenarios(1, seed=SEED, duration=DURATION)
     task = sweep.make_tasks(scen, ["pid"], seed=SEED, duration=DURATION)[0]
-    monkeypatch.setattr(sweep, "_make_policy", lambda name, env, options=None: _NaNAfter())
+    monkeypatch.setattr(executor, "build_policy", lambda spec, env: _NaNAfter())
     row = sweep.run_task(task)
     assert row["error"].startswith("ValueError: action must be finite")
     assert row["n_steps"] is None and row["diverged"] is None and row["rmse_mean"] is None

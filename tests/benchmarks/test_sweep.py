@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from puma560.benchmarks import sweep, sweep_report
+from puma560.benchmarks import sweep
+from puma560.benchmarks.sweep import report as sweep_report
 from puma560.benchmarks.sweep import DETERMINISTIC_COLUMNS, RESULT_COLUMNS, read_results, run_sweep
 
 POLICIES = ["pid", "ctc"]  # the two cheapest controllers keep the sweeps short
@@ -295,7 +296,7 @@ def test_sweep_draws_sensor_faults_and_breaks_down_by_fault_class(tmp_path):
     from puma560.envs.effects import SENSOR_FAULT_TYPES
     from puma560.envs.scenarios import ScenarioSampler
 
-    shipped = yaml.safe_load((Path(sweep.__file__).with_name("scenarios_sensor.yaml")).read_text())
+    shipped = yaml.safe_load((sweep.DEFAULT_SCENARIOS_PATH.with_name("scenarios_sensor.yaml")).read_text())
     sampler = ScenarioSampler(shipped)
     drawn = [f["type"] for k in range(60) for f in sampler.sample(np.random.default_rng(k), duration=10.0)["faults"]]
     assert set(drawn) & set(SENSOR_FAULT_TYPES) and set(drawn) - set(SENSOR_FAULT_TYPES)
@@ -323,7 +324,7 @@ def test_fault_class():
 
 
 def test_rerun_command_carries_the_policy_options():
-    from puma560.benchmarks.sweep_report import rerun_command
+    from puma560.benchmarks.sweep.report import rerun_command
 
     row = {"policy": "afismc_do", "episode_seed": 7, "duration_s": 2.0,
            "scenario": {"faults": [], "disturbances": []}}

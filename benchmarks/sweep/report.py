@@ -224,7 +224,7 @@ def write_report(out: str | os.PathLike, *, success_rmse: float = SUCCESS_RMSE, 
         The summary's path.
     """
     from puma560.benchmarks.io import atomic_write_text, read_json
-    from puma560.benchmarks.sweep_results import ENV_ID, read_results
+    from .results import ENV_ID, read_results
 
     if isinstance(success_rmse, bool) or not isinstance(success_rmse, (int, float)) or not success_rmse > 0:
         raise ValueError(f"success_rmse must be a positive RMSE in rad, got {success_rmse!r}")

@@ -1,7 +1,7 @@
 """The sweep's results file, ``results.csv``: its columns and its reader (see :mod:`benchmarks.sweep`).
 
 One module below both the sweep (which appends rows) and its report
-(:mod:`benchmarks.sweep_report`, which reads them), so neither imports the other.
+(:mod:`benchmarks.sweep.report`, which reads them), so neither imports the other.
 """
 
 from __future__ import annotations
