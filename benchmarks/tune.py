@@ -76,7 +76,7 @@ import numpy as np
 HELP = "Optuna gain search of every controller (one study per controller and actuator mode) on a stratified fault suite"
 
 __all__ = ["SEARCH_SPACE", "STRATA", "RUNGS", "ACTUATOR_MODES", "SET_NAMES", "training_suite", "suite_scenarios",
-           "paper_values", "score_scenarios", "objective", "run_study", "tune", "pareto_figure", "trial_seed",
+           "paper_values", "scenario_spec", "score_result", "score_scenarios", "objective", "run_study", "tune", "pareto_figure", "trial_seed",
            "add_arguments", "main"]
 
 #: controller -> {parameter: (low, high)}, each searched log-uniformly.  Mostly [x/10, 10x]
@@ -247,40 +247,37 @@ def objective(scores: list[dict[str, Any]]) -> float:
                  + W_CHATTER * max(0.0, c.mean() / C_BOUND - 1.0))
 
 
-def make_scenario_env(scen: dict[str, Any], mode: str):
-    """The env of a suite scenario: ``Puma560-v0``'s plant (friction (68)) with its faults and
-    disturbances, ``scen["duration"]`` s, actuator limits ``mode``."""
-    import gymnasium as gym
+def scenario_spec(name: str, params: dict[str, Any] | str, scen: dict[str, Any], mode: str, seed: int = 0):
+    """The run of controller ``name`` with ``params`` on a suite scenario
+    (:class:`benchmarks.executor.RunSpec`): ``Puma560-v0``'s plant (friction (68)) with its faults
+    and disturbances, ``scen["duration"]`` s, actuator limits ``mode``."""
+    from .executor import RunSpec
 
-    from puma560 import envs  # noqa: F401  (registers the ids)
+    return RunSpec(env_id="Puma560-v0", policy=name, params=params, duration=scen["duration"], seed=seed,
+                   env_kwargs={"faults": scen["faults"], "disturbances": scen["disturbances"]}, actuator_mode=mode)
 
-    return gym.make("Puma560-v0", duration=scen["duration"], faults=scen["faults"],
-                    disturbances=scen["disturbances"], action_limits=mode)
+
+def score_result(spec: Any, result: Any) -> dict[str, Any]:
+    """:func:`scenario_score` of a run of :func:`scenario_spec` and its per-joint RMSE (the
+    executor's ``reduce``)."""
+    from .metrics import episode_metrics
+    from .sweep.scenarios import fault_onsets, scenario_forcing_hz
+
+    scen = {"faults": spec.env_kwargs["faults"], "disturbances": spec.env_kwargs["disturbances"]}
+    m = episode_metrics(result, fault_onsets=fault_onsets(scen), forcing_hz=scenario_forcing_hz(scen))
+    return {**scenario_score(m, result.control_dt),
+            "rmse_joints": [None if not math.isfinite(x) else float(x) for x in m["rmse"]]}
 
 
 def score_scenarios(name: str, params: dict[str, Any] | str, scenarios: list[dict[str, Any]], mode: str,
                     seed: int = 0) -> list[dict[str, Any]]:
-    """Run ``name`` with ``params`` on ``scenarios`` in one batched loop and score each
-    (:func:`scenario_score`).  ValueError if the law rejects the parameters."""
-    from puma560 import controllers
+    """Run ``name`` with ``params`` on ``scenarios`` in one batched loop (the executor, in this
+    process) and score each (:func:`score_result`).  ValueError if the law rejects the parameters."""
+    from .executor import Executor
 
-    from .evaluate import evaluate_batch
-    from .metrics import episode_metrics
-    from .sweep import _fault_onsets, scenario_forcing_hz
-
-    envs_ = [make_scenario_env(s, mode) for s in scenarios]
-    try:
-        policy = controllers.make_controller(name, envs_[0], params=params)
-        results = evaluate_batch(policy, envs_, seeds=[seed] * len(envs_), policy_name=name)
-    finally:
-        for e in envs_:
-            e.close()
-    out = []
-    for scen, res in zip(scenarios, results):
-        m = episode_metrics(res, fault_onsets=_fault_onsets(scen), forcing_hz=scenario_forcing_hz(scen))
-        out.append({**scenario_score(m, res.control_dt), "scenario": scen["name"],
-                    "rmse_joints": [None if not math.isfinite(x) else float(x) for x in m["rmse"]]})
-    return out
+    specs = [scenario_spec(name, params, s, mode, seed) for s in scenarios]
+    outcomes = Executor(1).run(specs, reduce=score_result, batch_size=max(1, len(specs)))
+    return [{**o.value, "scenario": scen["name"]} for scen, o in zip(scenarios, outcomes)]
 
 
 def trial_seed(seed: int, name: str, mode: str, number: int) -> int:
@@ -431,25 +428,13 @@ def tune(names: list[str], *, out: str | os.PathLike = "results/tune", storage: 
     # create the schema once, before the workers race for it
     optuna.storages.RDBStorage(storage) if not storage.startswith("sqlite:") else _storage(storage)
     t0 = time.perf_counter()
-    if workers > 1 and len(jobs) > 1:
-        from concurrent.futures import ProcessPoolExecutor
+    from .executor import Executor
 
-        from .sweep import _local_context, _worker_environment, _worker_init
-
-        # the generous studies first (the paper's setting), within a mode the slow laws first
-        # (longest job first, so that the two processes finish together)
-        order = sorted(range(len(jobs)), key=lambda i: (jobs[i]["mode"] != "generous",
-                                                        jobs[i]["name"] not in ("pid", "nftsmc", "ismc")))
-        # the sweep's worker set-up: one BLAS/OpenMP thread (the same values for any worker count)
-        # and, with no more workers than cores, one core per worker
-        with _worker_environment():
-            ctx = _local_context()
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                     initargs=(ctx.Value("i", 0), workers)) as pool:
-                futures = {i: pool.submit(_study_job, jobs[i]) for i in order}
-                summaries = [futures[i].result() for i in range(len(jobs))]
-    else:
-        summaries = [_study_job(j) for j in jobs]
+    # the generous studies first (the paper's setting), within a mode the slow laws first
+    # (longest job first, so that the processes finish together); one BLAS/OpenMP thread and,
+    # with no more workers than cores, one core per worker (benchmarks.executor)
+    summaries = Executor(workers if len(jobs) > 1 else 1).map(
+        _study_job, jobs, key=lambda j: (j["mode"] != "generous", j["name"] not in ("pid", "nftsmc", "ismc")))
     wall = time.perf_counter() - t0
     atomic_write_json(out / "trials.json", {"suite": suite, "studies": summaries})
     result: dict[str, Any] = {}

@@ -117,17 +117,6 @@ def paired_verdict(a: Any, b: Any, *, resamples: int = DEFAULT_RESAMPLES, seed: 
     return {"mean_diff": est, "ci95": [lo, hi], "verdict": verdict}
 
 
-def _job(job: dict[str, Any]) -> list[dict[str, Any]]:
-    from puma560 import controllers
-
-    from .tune import score_scenarios
-
-    table = json.loads(Path(job["params_file"]).read_text())
-    params = table[job["name"]] if job["set"] == "tuned" else table["tuned_puma"][job["name"]]
-    del controllers
-    return score_scenarios(job["name"], params, job["scenarios"], job["mode"], seed=job["seed"])
-
-
 def summarise(per_scenario: dict[str, dict[str, dict[str, list]]], *, resamples: int = DEFAULT_RESAMPLES,
               seed: int = 0) -> dict[str, Any]:
     """Statistics and paired comparisons of ``{mode: {controller: {"rmse": [...], "stable": [...]}}}``."""
@@ -188,34 +177,25 @@ def validate(names: list[str], *, params_file: str | os.PathLike | None = None, 
             if not ok:
                 raise ValueError(f"{params_file} has no {SET_NAMES[mode]!r} entry for {name!r}; run puma560 tune")
     suite = held_out_suite(seed, duration, per_stratum)
-    jobs = []
+    from .executor import Executor
+    from .tune import scenario_spec, score_result
+
+    runs = []  # (mode, name, spec): each controller's scenarios batched, CHUNK at a time
     for mode in modes:
         for name in names:
-            for c in range(0, len(suite), CHUNK):
-                jobs.append({"name": name, "mode": mode, "set": SET_NAMES[mode], "params_file": str(params_file),
-                             "scenarios": suite[c: c + CHUNK], "seed": 0})
+            params = table[name] if SET_NAMES[mode] == "tuned" else table["tuned_puma"][name]
+            runs += [(mode, name, scenario_spec(name, params, s, mode, seed=0)) for s in suite]
     t0 = time.perf_counter()
-    if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        from .sweep import _local_context, _worker_environment, _worker_init
-
-        # the sweep's worker set-up: one BLAS/OpenMP thread (bit-identical results for any worker
-        # count) and, with no more workers than cores, one core per worker
-        with _worker_environment():
-            ctx = _local_context()
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
-                                     initargs=(ctx.Value("i", 0), workers)) as pool:
-                results = list(pool.map(_job, jobs))
-    else:
-        results = [_job(j) for j in jobs]
+    # one BLAS/OpenMP thread per worker (bit-identical results for any worker count) and,
+    # with no more workers than cores, one core per worker (benchmarks.executor)
+    outcomes = Executor(workers).run([r[2] for r in runs], reduce=score_result, batch_size=CHUNK)
     wall = time.perf_counter() - t0
     per: dict[str, dict[str, dict[str, list]]] = {}
-    for job, res in zip(jobs, results):
-        d = per.setdefault(job["mode"], {}).setdefault(job["name"], {"rmse": [], "stable": [], "diverged": []})
-        d["rmse"] += [s["rmse"] for s in res]
-        d["stable"] += [bool(s["stable"]) for s in res]
-        d["diverged"] += [s["diverged"] for s in res]
+    for (mode, name, _), o in zip(runs, outcomes):
+        d = per.setdefault(mode, {}).setdefault(name, {"rmse": [], "stable": [], "diverged": []})
+        d["rmse"].append(o.value["rmse"])
+        d["stable"].append(bool(o.value["stable"]))
+        d["diverged"].append(o.value["diverged"])
     summary = summarise(per, resamples=resamples, seed=0)
     import optuna  # noqa: F401  (the tuned sets' sampler; recorded with the versions)
 
