@@ -34,8 +34,6 @@ Example
 
 from __future__ import annotations
 
-import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -130,21 +128,9 @@ def run_fls_share(*, duration: float = 40.0, seed: int = 0, workers: int = 1, pr
         for policy in ABLATION:
             for reading in (None,) if policy == "ismc" else READINGS:
                 tasks.append((policy, scenario, reading, float(duration), int(seed)))
-    from tqdm import tqdm
+    from .executor import Executor
 
-    bar = tqdm(total=len(tasks), desc="fls share", unit="run", disable=not progress)
-    if workers == 1:
-        rows = []
-        for t in tasks:
-            rows.append(_job(t))
-            bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            rows = []
-            for row in pool.map(_job, tasks):
-                rows.append(row)
-                bar.update(1)
-    bar.close()
+    rows = Executor(workers, progress="fls share" if progress else False).map(_job, tasks)
     return {
         "meta": {"duration": float(duration), "seed": int(seed), "params": "paper", "controllers": list(ABLATION),
                  "readings": list(READINGS), "scenarios": dict(SCENARIOS)},

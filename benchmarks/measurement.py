@@ -93,13 +93,9 @@ def run_measurement_job(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run(jobs: list[dict[str, Any]], workers: int) -> list[dict[str, Any]]:
-    if workers <= 1 or len(jobs) <= 1:
-        return [run_measurement_job(j) for j in jobs]
-    import concurrent.futures as cf
-    import multiprocessing as mp
+    from .executor import Executor
 
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        return list(pool.map(run_measurement_job, jobs))
+    return Executor(workers if len(jobs) > 1 else 1).map(run_measurement_job, jobs)
 
 
 def _worst(row: dict[str, Any] | None) -> float | None:

@@ -1,5 +1,5 @@
 """The jobs of ``puma560 paper``: its scenarios, controllers and actuator modes, one episode
-(:func:`run_job`) and the paper's process pool (:func:`_run_jobs`).
+(:func:`run_job`) and their run on the benchmarks' executor (:func:`_run_jobs`).
 
 One module below :mod:`benchmarks.paper` (which builds the job lists and writes the outputs)
 and the report sections that run jobs of their own (:mod:`benchmarks.mechanism`,
@@ -143,34 +143,24 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run_jobs(jobs: list[dict[str, Any]], *, workers: int, progress: bool) -> list[dict[str, Any]]:
-    """Run jobs (in ``workers`` processes when > 1), results in job order."""
-    if workers <= 1 or len(jobs) <= 1:
-        out = []
-        for job in jobs:
-            out.append(run_job({**job, "progress": progress}))
-        return out
-    import concurrent.futures as cf
-    import multiprocessing as mp
+    """Run jobs on the benchmarks' executor (:class:`benchmarks.executor.Executor`, in
+    ``workers`` processes when > 1), results in job order."""
+    from .executor import Executor
 
+    if workers <= 1 or len(jobs) <= 1:
+        return Executor(1).map(run_job, [{**job, "progress": progress} for job in jobs])
     from tqdm import tqdm
 
-    ctx = mp.get_context("spawn")  # MuJoCo/GL state must not be forked
-    results: list[dict[str, Any] | None] = [None] * len(jobs)
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(run_job, {**job, "progress": {"position": 1 + i % workers} if progress else False}): i
-                   for i, job in enumerate(jobs)}
-        bar = tqdm(total=len(jobs), desc="paper runs", unit="run", disable=not progress)
-        try:
-            for fut in cf.as_completed(futures):
-                i = futures[fut]
-                results[i] = fut.result()
-                job = jobs[i]
-                bar.set_postfix_str(f"{job['policy']}|{job['params']}|{job['scenario']} {results[i]['row']['wall_s']:.1f}s")
-                bar.update(1)
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
-        finally:
-            bar.close()
-    return results  # type: ignore[return-value]
+    bar = tqdm(total=len(jobs), desc="paper runs", unit="run", disable=not progress)
+
+    def done(i: int, result: dict[str, Any]) -> None:
+        job = jobs[i]
+        bar.set_postfix_str(f"{job['policy']}|{job['params']}|{job['scenario']} {result['row']['wall_s']:.1f}s")
+        bar.update(1)
+
+    try:
+        return Executor(workers).map(
+            run_job, [{**job, "progress": {"position": 1 + i % workers} if progress else False}
+                      for i, job in enumerate(jobs)], on_result=done)
+    finally:
+        bar.close()

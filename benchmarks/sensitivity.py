@@ -22,9 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import multiprocessing as mp
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -45,46 +43,28 @@ CONTROLLERS = ("ctc", "pid", "nftsmc", "afismc_do")
 SCENARIOS = {"normal": "Puma560-v0", "fault": "Puma560Fault-v0"}
 
 
-def _task(args: tuple[str, str, str, float, int]) -> dict[str, Any]:
-    name, scenario, variant, duration, seed = args
-    from puma560 import controllers
-    from puma560.benchmarks.evaluate import evaluate, make_env
+def _metrics(spec: Any, result: Any) -> dict[str, Any]:
+    """The metrics of a run that the table keeps (the executor's ``reduce``)."""
     from puma560.benchmarks.metrics import episode_metrics
 
-    env = make_env(SCENARIOS[scenario], dict(VARIANTS[variant]), duration=duration)
-    try:
-        result = evaluate(controllers.make_controller(name, env), env, seed=seed, record=False, policy_name=name)
-    finally:
-        env.close()
     m = episode_metrics(result)
-    return {"policy": name, "scenario": scenario, "variant": variant, "env_kwargs": VARIANTS[variant],
-            "rmse": m["rmse"], "rmse_mean": m["rmse_mean"], "diverged": m["diverged"],
-            "diverged_at_s": m["diverged_at_s"], "wall_s": m["wall_s"]}
+    return {k: m[k] for k in ("rmse", "rmse_mean", "diverged", "diverged_at_s", "wall_s")}
 
 
 def run_sensitivity(*, variants=None, controllers_=CONTROLLERS, duration: float = 40.0, seed: int = 0,
                     workers: int = 2, progress: bool = True) -> list[dict[str, Any]]:
+    from .executor import Executor, RunSpec
+
     variants = list(variants or VARIANTS)
     unknown = sorted(set(variants) - set(VARIANTS))
     if unknown:
         raise ValueError(f"unknown variant(s) {unknown}; available: {list(VARIANTS)}")
-    tasks = [(c, s, v, duration, seed) for v in variants for s in SCENARIOS for c in controllers_]
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            it = pool.map(_task, tasks)
-            rows = list(_progress(it, len(tasks), progress))
-    else:
-        rows = list(_progress(map(_task, tasks), len(tasks), progress))
-    return rows
-
-
-def _progress(iterable, total, enabled):
-    if not enabled:
-        yield from iterable
-        return
-    from tqdm import tqdm
-
-    yield from tqdm(iterable, total=total, desc="sensitivity", unit="run")
+    labels = [(c, s, v) for v in variants for s in SCENARIOS for c in controllers_]
+    specs = [RunSpec(env_id=SCENARIOS[s], env_kwargs=VARIANTS[v], policy=c, params="paper", duration=duration,
+                     seed=seed) for c, s, v in labels]
+    outcomes = Executor(workers, progress="sensitivity" if progress else False).run(specs, reduce=_metrics)
+    return [{"policy": c, "scenario": s, "variant": v, "env_kwargs": VARIANTS[v], **o.value}
+            for (c, s, v), o in zip(labels, outcomes)]
 
 
 def format_markdown(rows: list[dict[str, Any]], meta: dict[str, Any]) -> str:

@@ -380,18 +380,13 @@ def _simulate_all(items: list[tuple[str, Any]], *, env_id: str, env_kwargs: dict
     jobs = [(env_id, env_kwargs, duration, label, spec, n_frames, fps, seed) for label, spec in items]
     if workers <= 1 or len(items) == 1 or not all(isinstance(spec, (str, dict)) for _, spec in items):
         return [_simulate_named(*job, progress=progress) for job in jobs]
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    from .executor import Executor
 
-    from tqdm import tqdm
+    return Executor(min(workers, len(items)), progress="simulate" if progress else False).map(_simulate_job, jobs)
 
-    # spawn: no fork of a process that may already hold a GL context or threads
-    with ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=multiprocessing.get_context("spawn")) as pool:
-        futures = [pool.submit(_simulate_named, *job) for job in jobs]
-        traces = []
-        for fut in tqdm(futures, desc="simulate", unit="episode", leave=False, disable=not progress):
-            traces.append(fut.result())
-    return traces
+
+def _simulate_job(job: tuple) -> EpisodeTrace:
+    return _simulate_named(*job)
 
 
 # ----------------------------------------------------------------------------- rendering
