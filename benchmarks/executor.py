@@ -18,9 +18,10 @@ The executor
 Runs of the same env configuration (everything but the scenario's ``faults`` and
 ``disturbances``) and the same built-in controller with the same parameters are grouped
 (at most ``batch_size`` per group) and run through one batched policy,
-:func:`benchmarks.evaluate.evaluate_batch`, whose results equal one
-:func:`benchmarks.evaluate.evaluate` per run bit for bit; a group that fails is rerun one
-run at a time, so an error belongs to its own run.  ``reduce(spec, result)`` (a
+:func:`benchmarks.evaluate.evaluate_batch`: by default only the controllers whose batched
+results equal one :func:`benchmarks.evaluate.evaluate` per run bit for bit
+(:data:`EXACT_BATCH_POLICIES`); when errors are kept, a group that fails is rerun one run
+at a time, so that an error belongs to its own run.  ``reduce(spec, result)`` (a
 module-level function) turns each :class:`benchmarks.evaluate.EpisodeResult` into what the
 caller keeps, in the worker, so that only that small value crosses the process boundary.
 
@@ -57,7 +58,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-__all__ = ["RunSpec", "RunOutcome", "Executor", "WORKER_ENV", "ACTUATOR_MODES", "run_one",
+__all__ = ["RunSpec", "RunOutcome", "Executor", "WORKER_ENV", "ACTUATOR_MODES", "EXACT_BATCH_POLICIES", "run_one",
            "build_env", "build_policy"]
 
 #: Set in every worker before numpy loads: one BLAS/OpenMP thread per worker (the workers
@@ -69,6 +70,15 @@ WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THRE
 
 #: The env's named actuator modes (``Puma560Env(action_limits=...)``).
 ACTUATOR_MODES = ("generous", "puma")
+
+#: Controllers whose batched ``predict`` gives each row the bits of an unbatched call, for any
+#: batch size (each row is its own compiled kernel call).  The others (PID, CTC, NFTSMC,
+#: ISMC) go through numpy products of the whole batch (the nominal model's
+#: ``NominalModel.fast``: ``q @ freq`` is a BLAS gemm for 3 or more rows, a gemv for one),
+#: which sum in another order for another batch size: their runs are batched only with
+#: ``batch="all"`` (``puma560 tune`` and ``validate``, whose numbers are defined by their
+#: fixed batches).  ``tests/benchmarks/test_executor.py`` checks the list.
+EXACT_BATCH_POLICIES = frozenset({"pid_joint", "fismc", "fismc_do", "afismc_do"})
 
 #: Scenario keys of the env kwargs: runs that differ only in these share one batched policy.
 _SCENARIO_KEYS = ("faults", "disturbances")
@@ -291,10 +301,12 @@ def _run_batch(specs: Sequence[RunSpec]):
             e.close()
 
 
-def _batchable(spec: RunSpec, record: bool) -> bool:
+def _batchable(spec: RunSpec, record: bool, batch: str) -> bool:
     from .policies import is_controller
 
-    return not record and is_controller(spec.policy)
+    if record or batch == "none" or not is_controller(spec.policy):
+        return False
+    return batch == "all" or spec.policy in EXACT_BATCH_POLICIES
 
 
 @dataclass
@@ -306,16 +318,19 @@ class _Group:
 
 
 def _run_group(group: _Group) -> list[RunOutcome]:
-    """Run one group (a worker's unit of work): batched when it has more than one run; on
-    any failure of the batch, one run at a time (so that each error belongs to its run)."""
+    """Run one group (a worker's unit of work): batched when it has more than one run.  A
+    failure of the batch is raised, or, when errors are kept, the group is rerun one run at
+    a time (so that each error belongs to its run)."""
     reduce = group.reduce
     if len(group.specs) > 1:
         t0, c0 = time.perf_counter(), time.process_time()
         try:
             results = _run_batch(group.specs)
             values = [r if reduce is None else reduce(s, r) for s, r in zip(group.specs, results)]
-        except Exception:  # noqa: BLE001 - rerun alone below, where the error is kept or raised
-            values = None
+        except Exception:
+            if not group.keep_errors:
+                raise
+            values = None  # rerun alone below, so that the error is kept in its own run's outcome
         if values is not None:
             b = len(values)
             wall, cpu = (time.perf_counter() - t0) / b, (time.process_time() - c0) / b
@@ -572,7 +587,7 @@ class Executor:
     # ------------------------------------------------------------ runs
 
     def run(self, specs: Iterable[RunSpec], *, reduce: Callable[[RunSpec, Any], Any] | None = None,
-            record: bool = False, errors: str = "raise", batch_size: int | None = None,
+            record: bool = False, errors: str = "raise", batch: str = "exact", batch_size: int | None = None,
             on_result: Callable[[int, RunOutcome], None] | None = None) -> list[RunOutcome]:
         """Run every spec; one :class:`RunOutcome` per spec, in input order.
 
@@ -587,6 +602,12 @@ class Executor:
         errors : {"raise", "keep"}
             ``"raise"``: the first failed run stops the executor and its exception is raised here.
             ``"keep"``: a failed run's outcome has ``error`` set and the others go on.
+        batch : {"exact", "all", "none"}
+            Which runs are batched: ``"exact"``, those of the controllers whose batched
+            results equal their single runs bit for bit (:data:`EXACT_BATCH_POLICIES`), so
+            that nothing depends on the batching; ``"all"``, every built-in controller's
+            (the results of the others then depend on ``batch_size`` and on the order of
+            the specs, never on the workers); ``"none"``.
         batch_size : int, optional
             Most runs in one batched group (1: no batching).  Default: enough groups for the
             workers to share the work (about four per worker), at most 16 runs each.  The
@@ -600,6 +621,8 @@ class Executor:
                 raise ValueError(f"specs[{i}] must be a RunSpec, found {type(s).__name__}")
         if errors not in ("raise", "keep"):
             raise ValueError(f"errors must be 'raise' or 'keep', found {errors!r}")
+        if batch not in ("exact", "all", "none"):
+            raise ValueError(f"batch must be 'exact', 'all' or 'none', found {batch!r}")
         if batch_size is None:
             batch_size = max(1, min(16, len(specs) // (4 * self.workers)))
         if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
@@ -607,7 +630,7 @@ class Executor:
         groups: list[list[int]] = []
         open_groups: dict[str, list[int]] = {}
         for i, s in enumerate(specs):
-            if batch_size == 1 or not _batchable(s, record):
+            if batch_size == 1 or not _batchable(s, record, batch):
                 groups.append([i])
                 continue
             k = s.batch_key()

@@ -276,7 +276,7 @@ def score_scenarios(name: str, params: dict[str, Any] | str, scenarios: list[dic
     from .executor import Executor
 
     specs = [scenario_spec(name, params, s, mode, seed) for s in scenarios]
-    outcomes = Executor(1).run(specs, reduce=score_result, batch_size=max(1, len(specs)))
+    outcomes = Executor(1).run(specs, reduce=score_result, batch="all", batch_size=max(1, len(specs)))
     return [{**o.value, "scenario": scen["name"]} for scen, o in zip(scenarios, outcomes)]
 
 

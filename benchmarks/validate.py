@@ -188,7 +188,7 @@ def validate(names: list[str], *, params_file: str | os.PathLike | None = None, 
     t0 = time.perf_counter()
     # one BLAS/OpenMP thread per worker (bit-identical results for any worker count) and,
     # with no more workers than cores, one core per worker (benchmarks.executor)
-    outcomes = Executor(workers).run([r[2] for r in runs], reduce=score_result, batch_size=CHUNK)
+    outcomes = Executor(workers).run([r[2] for r in runs], reduce=score_result, batch="all", batch_size=CHUNK)
     wall = time.perf_counter() - t0
     per: dict[str, dict[str, dict[str, list]]] = {}
     for (mode, name, _), o in zip(runs, outcomes):

@@ -172,14 +172,20 @@ def test_evaluate_accepts_a_batch():
 
 
 def test_errors_are_kept_per_run_or_raised():
-    good = _scenario_specs()[:2]
-    bad = _spec(policy="pid", policy_kwargs={"no_such_gain": 1.0})
+    good = [s for s in _scenario_specs() if s.policy == "afismc_do"][:2]
+    # the same batch key (only the scenario differs): one group, whose batch fails on the bad
+    # fault and is rerun run by run
+    bad = RunSpec(**{**good[0].to_dict(), "env_kwargs": {"faults": [{"type": "gain", "joint": 9, "value": 0.5}]}})
+    assert bad.batch_key() == good[0].batch_key()
     got = Executor(1).run([good[0], bad, good[1]], errors="keep", batch_size=3)
     assert got[0].error is None and got[2].error is None
-    assert got[1].value is None and got[1].error.startswith("ValueError") and "no_such_gain" in got[1].error
-    assert _bits(got[0].value) == _bits(X.run_one(good[0]))
-    with pytest.raises(ValueError, match="no_such_gain"):
-        Executor(1).run([good[0], bad])
+    assert got[1].value is None and got[1].error.startswith("ValueError") and "joint" in got[1].error
+    assert [_bits(o.value) for o in (got[0], got[2])] == [_bits(X.run_one(s)) for s in good]
+    with pytest.raises(ValueError, match="joint"):
+        Executor(1).run([good[0], bad], batch_size=2)
+    other = _spec(policy="pid", policy_kwargs={"no_such_gain": 1.0})
+    (o,) = Executor(1).run([other], errors="keep")
+    assert o.error.startswith("ValueError") and "no_such_gain" in o.error
 
 
 # --------------------------------------------------------------------------- interruption
@@ -241,3 +247,35 @@ def test_sigint_stops_the_pool_keeps_the_finished_items_and_leaves_no_worker(tmp
             continue
         with open(f"/proc/{pid}/stat") as fh:  # a zombie not yet reaped by init is gone too
             assert fh.read().split()[2] == "Z", f"worker {pid} still runs"
+
+
+@pytest.mark.slow
+def test_ray_gives_the_same_results_in_input_order():
+    pytest.importorskip("ray")
+    specs = _scenario_specs()
+    local = Executor(1).run(specs)
+    ray_ = Executor(2, backend="ray").run(specs)
+    assert [_bits(o.value) for o in ray_] == [_bits(o.value) for o in local]
+    assert Executor(2, backend="ray").map(eval, ["3", "1 + 1"]) == [3, 2]
+
+
+def test_the_exactly_batched_controllers_give_each_row_its_unbatched_bits():
+    """EXACT_BATCH_POLICIES: a batch of B rows (B up to 33) gives each row the action of an
+    unbatched call, on the first step and on the ones after (the state is per row)."""
+    import gymnasium as gym
+
+    from puma560 import controllers
+
+    env = gym.make("Puma560-v0", duration=0.1)
+    rng = np.random.default_rng(0)
+    for name in sorted(X.EXACT_BATCH_POLICIES):
+        for B in (2, 3, 5, 17, 33):
+            obs = [rng.normal(size=(B, 15)) * 0.3 for _ in range(3)]
+            batched = controllers.make_controller(name, env)
+            singles = [controllers.make_controller(name, env) for _ in range(B)]
+            for k, o in enumerate(obs):
+                start = np.full(B, k == 0)
+                a, _ = batched.predict(o, episode_start=start)
+                one = np.stack([np.reshape(c.predict(o[i], episode_start=start[:1])[0], -1)
+                                for i, c in enumerate(singles)])
+                assert np.array_equal(np.reshape(a, (B, -1)), one), (name, B, k)
