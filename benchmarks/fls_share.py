@@ -64,16 +64,15 @@ def _rms(x: np.ndarray) -> list[float]:
 def _job(args: tuple[str, str, str | None, float, int]) -> dict[str, Any]:
     """One episode of the ablation -> one row (JSON-able)."""
     policy, scenario, reading, duration, seed = args
-    from puma560 import controllers
-    from puma560 import envs  # noqa: F401  (registers the ids)
-
-    from .evaluate import evaluate, make_env
+    from .evaluate import evaluate
+    from .executor import RunSpec, build_env, build_policy
     from .metrics import episode_metrics
 
-    env = make_env(SCENARIOS[scenario], {}, duration=duration)
+    spec = RunSpec(env_id=SCENARIOS[scenario], policy=policy, params="paper", duration=duration, seed=seed,
+                   policy_kwargs={} if reading is None else {"fls_input_scaling": reading})
+    env = build_env(spec)
     try:
-        kw = {} if reading is None else {"fls_input_scaling": reading}
-        c = controllers.make_controller(policy, env, params="paper", **kw)
+        c = build_policy(spec, env)
         result = evaluate(c, env, seed=seed, record=True, policy_name=policy)
     finally:
         env.close()

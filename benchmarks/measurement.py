@@ -63,18 +63,12 @@ def run_measurement_job(job: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``{"env_id", "env_kwargs", "policy", "params", "velocity", "seed", "duration",
     "trace", ...}`` -> the row (metrics + the job's labels) and, with ``trace``, the window of
     true and estimated velocity."""
-    from puma560 import envs  # noqa: F401  (registers the ids)
-
-    from .evaluate import evaluate, make_env
+    from .executor import RunSpec, run_one
     from .metrics import episode_metrics, velocity_rmse
-    from .policies import load_policy
 
-    env = make_env(job["env_id"], job["env_kwargs"], duration=job["duration"])
-    try:
-        policy = load_policy(job["policy"], env, params=job["params"], policy_kwargs={"velocity": job["velocity"]})
-        result = evaluate(policy, env, seed=job["seed"], record=False, policy_name=job["policy"])
-    finally:
-        env.close()
+    result = run_one(RunSpec(env_id=job["env_id"], env_kwargs=job["env_kwargs"], policy=job["policy"],
+                             params=job["params"], policy_kwargs={"velocity": job["velocity"]}, seed=job["seed"],
+                             duration=job["duration"]))
     m = episode_metrics(result)
     v = velocity_rmse(result)
     row = {key: job[key] for key in ("config", "scenario", "env_id", "env_kwargs", "policy", "params", "velocity",

@@ -17,7 +17,7 @@ import numpy as np
 from .metrics import STABILITY_FIELDS
 
 __all__ = ["SCENARIOS", "CONTROLLERS", "FIGURE_POLICIES", "TRACE_SIGNALS", "SWEEP_EFFECTIVENESS", "ACTUATOR_MODES",
-           "lumped_disturbance", "tuned_entry", "run_job"]
+           "lumped_disturbance", "tuned_entry", "job_spec", "run_job"]
 
 #: scenario -> env id
 SCENARIOS = {"normal": "Puma560-v0", "fault": "Puma560Fault-v0"}
@@ -81,29 +81,41 @@ def tuned_entry(params: Any, mode: str, policy: str) -> Any:
     return "tuned_puma" if policy in (table.get("tuned_puma") or {}) else params
 
 
+def job_spec(job: dict[str, Any]):
+    """The run of a job (:class:`benchmarks.executor.RunSpec`): its env (``env_kwargs``'
+    ``action_limits`` is the actuator mode), its policy with the parameter-set entry it loads
+    (:func:`tuned_entry`; RL policies: their weights) and its ``overrides`` on top."""
+    from .executor import RunSpec
+    from .policies import is_controller
+
+    kwargs = dict(job.get("env_kwargs") or {})
+    mode = kwargs.pop("action_limits", None)
+    entry = tuned_entry(job["params"], mode or "generous", job["policy"])
+    return RunSpec(env_id=job["env_id"], env_kwargs=kwargs, actuator_mode=mode, policy=job["policy"],
+                   params=entry if is_controller(job["policy"]) else "paper",
+                   policy_kwargs=job.get("overrides") or {}, seed=job["seed"], duration=job["duration"])
+
+
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``{"scenario", "env_id", "env_kwargs", "policy", "params", "seed", "duration",
-    "trace", "progress", "position", "fault_onsets"}`` (optional ``"overrides"``, ``"trace_signals"``:
-    the controller signals kept in the trace, default :data:`TRACE_SIGNALS`) -> ``{"row", "trace"}``."""
-    from puma560 import envs  # noqa: F401  (registers the ids)
-
-    from .evaluate import evaluate, make_env
+    "trace", "progress", "position", "fault_onsets"}`` (optional ``"overrides"``: parameter values
+    replaced in the set, ``"trace_signals"``: the controller signals kept in the trace, default
+    :data:`TRACE_SIGNALS`) -> ``{"row", "trace"}``.  The env and the policy are those of
+    :func:`job_spec`."""
+    from .evaluate import evaluate
+    from .executor import build_env, build_policy
     from .metrics import episode_metrics
-    from .policies import is_controller, load_policy
 
-    env = make_env(job["env_id"], job.get("env_kwargs") or {}, duration=job["duration"])
+    spec = job_spec(job)
+    params = job["params"]
+    entry = tuned_entry(params, (job.get("env_kwargs") or {}).get("action_limits", "generous"), job["policy"])
+    env = build_env(spec)
     try:
-        params = job["params"]
-        entry = tuned_entry(params, (job.get("env_kwargs") or {}).get("action_limits", "generous"), job["policy"])
-        policy = load_policy(job["policy"], env, params=entry if is_controller(job["policy"]) else "paper")
-        if job.get("overrides"):  # sensitivity runs: the set's values with some replaced
-            from puma560 import controllers
-
-            policy = controllers.make_controller(job["policy"], env, **{**_jsonable_params(policy), **job["overrides"]})
+        policy = build_policy(spec, env)
         progress = job.get("progress", False)
         if isinstance(progress, dict):
             progress = {**progress, "desc": f"{job['policy']}|{params}|{job['scenario']}"}
-        result = evaluate(policy, env, seed=job["seed"], record=True, progress=progress, policy_name=job["policy"])
+        result = evaluate(policy, env, seed=spec.seed, record=True, progress=progress, policy_name=job["policy"])
     finally:
         env.close()
     m = episode_metrics(result, fault_onsets=job.get("fault_onsets"))
