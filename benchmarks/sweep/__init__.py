@@ -61,7 +61,8 @@ saturation_fraction per joint (JSON list), share of the steps at the env's torqu
 over_rating         True if a peak torque is above the PUMA's rated torque
 rmse_windows        JSON ``{"pre_onset", "between_onsets", "post_onset", "last_5s"}`` of per-joint
                     RMSEs (null where empty), rad
-wall_s              wall time of the task (env construction, episode and metrics), s
+wall_s              wall time of the task (env construction, episode and metrics), s; the runs
+                    of one batched group (:mod:`benchmarks.executor`) share its time equally
 cpu_s               CPU time of the worker process over the task, s (``wall_s / cpu_s`` well
                     above 1 means the cores were shared with other work)
 error               empty, or the error that ended the task (``"ValueError: action must be
