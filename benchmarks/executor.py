@@ -420,6 +420,11 @@ def _local_context():
     return mp.get_context("spawn")
 
 
+def _call(fn: Callable[[Any], Any], item: Any) -> Any:
+    """``fn(item)``: the one Ray task, whatever ``fn`` is."""
+    return fn(item)
+
+
 def _check_workers(workers: Any) -> int:
     if isinstance(workers, bool) or not isinstance(workers, int) and not _is_np_int(workers) or int(workers) < 1:
         raise ValueError(f"workers must be an integer >= 1, found {workers!r}")
@@ -566,10 +571,10 @@ class Executor:
                 ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False, runtime_env=runtime_env)
             started = True
         try:
-            remote = ray.remote(num_cpus=1, max_retries=0)(fn)
+            remote = ray.remote(num_cpus=1, max_retries=0)(_call)  # any picklable fn, builtins too
             refs = {}
             for i in order:
-                refs[remote.remote(items[i])] = i
+                refs[remote.remote(fn, items[i])] = i
             pending = list(refs)
             try:
                 while pending:
