@@ -255,7 +255,8 @@ def _run_sweep_locked(policies: list[str], n: int, *, out: Path, distribution: d
         t_par = time.perf_counter()
         steps_before, cpu_before = timing["steps"], timing["task_cpu_s"]
         if rest:
-            _execute(rest, Executor(workers, backend=backend, ray_address=ray_address, inline=False), on_row)
+            _execute(rest, Executor(workers, backend=backend, ray_address=ray_address if backend == "ray" else None,
+                                    inline=False), on_row)
         parallel = {"tasks": len(rest), "steps": timing["steps"] - steps_before, "wall_s": time.perf_counter() - t_par,
                     "cpu_s": timing["task_cpu_s"] - cpu_before, "processes": workers}
     finally:
