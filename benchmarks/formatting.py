@@ -1,4 +1,4 @@
-"""How numbers are printed in the reports (shared by :mod:`benchmarks.report` and the
+"""How numbers are printed in the reports (shared by :mod:`benchmarks.paper.report` and the
 sections and tables that render themselves)."""
 
 from __future__ import annotations

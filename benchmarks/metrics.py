@@ -324,7 +324,7 @@ def stability(
     """The stability test of one run, and its torque and windowed-RMSE facts.
 
     This docstring is the one definition of "stable" and "limit cycle" in the project; the
-    report (``benchmarks/report.py``) and the README say "stable" only where it says so.
+    report (``benchmarks/paper/report.py``) and the README say "stable" only where it says so.
 
     Analysis window W
         The last ``window_s`` = 8 s of the run, starting no earlier than 2 s

@@ -24,7 +24,7 @@ Search ranges
     :data:`SEARCH_SPACE`: log-uniform ranges, mostly ``[x/10, 10x]`` around the paper value
     ``x``; the observer gain ``K_o`` spans ``[0.55, 250]`` (the floor is (40)'s
     ``lambda_min(K_o) > 1/2``; the ceiling contains the design rule ``K_o,design / g_min``
-    of :func:`benchmarks.mechanism.design_rule_k_o`: 33.3 at ``g_min = 0.15``, 50 at the
+    of :func:`benchmarks.paper.mechanism.design_rule_k_o`: 33.3 at ``g_min = 0.15``, 50 at the
     suite's ``g_min = 0.1``, with room above).  Every other parameter stays at its paper value.
 Training suite
     :func:`training_suite`: 16 scenarios of ``--duration`` s (default 5), one per stratum of

@@ -1,11 +1,11 @@
-"""puma560.benchmarks.fls_share: the runner on a short episode, the renderer's computed wording on synthetic numbers."""
+"""puma560.benchmarks.paper.fls_share: the runner on a short episode, the renderer's computed wording on synthetic numbers."""
 
 import json
 
 import numpy as np
 import pytest
 
-from puma560.benchmarks.fls_share import ABLATION, READINGS, TERMS, render_fls_share, run_fls_share
+from puma560.benchmarks.paper.fls_share import ABLATION, READINGS, TERMS, render_fls_share, run_fls_share
 
 
 def row(scenario, policy, reading, rmse_mean, *, fls_share=0.0, diverged=False):

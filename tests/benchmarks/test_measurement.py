@@ -1,4 +1,4 @@
-"""The report section "Beyond the paper: measurement" (benchmarks.measurement) and its hook."""
+"""The report section "Beyond the paper: measurement" (benchmarks.paper.measurement) and its hook."""
 
 from __future__ import annotations
 
@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from puma560.benchmarks import measurement, paper
+from puma560.benchmarks import paper
+from puma560.benchmarks.paper import measurement
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The loop mechanism of the gain fault (benchmarks.mechanism): the PI identity of the DO,
+"""The loop mechanism of the gain fault (benchmarks.paper.mechanism): the PI identity of the DO,
 the loop polynomial (L) against the paper's designed poles, the linearised loop, the
 design rule and, on the 40 s sweep of actuator 2, prediction against the simulation."""
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from puma560.benchmarks import mechanism as mech
+from puma560.benchmarks.paper import mechanism as mech
 
 TABLE_I = mech._params("paper")
 

@@ -7,7 +7,8 @@ import re
 import numpy as np
 import pytest
 
-from puma560.benchmarks import paper, report
+from puma560.benchmarks import paper
+from puma560.benchmarks.paper import report
 from puma560.benchmarks.cli import main as cli_main
 
 POLICIES = ["ctc", "pid", "nftsmc", "afismc_do", "ismc", "fismc", "fismc_do"]
@@ -125,13 +126,12 @@ def test_claim_criteria_on_the_papers_own_numbers():
 
 
 def test_interrupted_run_leaves_no_partial_files(tmp_path, monkeypatch):
-    import puma560.benchmarks.figures
-    from puma560 import benchmarks
+    from puma560.benchmarks.paper import figures
 
     def boom(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(benchmarks.figures, "draw_all", boom)
+    monkeypatch.setattr(figures, "draw_all", boom)
     with pytest.raises(KeyboardInterrupt):
         paper.run_paper(tmp_path / "p", duration=0.05, policies=["ctc"], workers=1, progress=False)
     left = list((tmp_path / "p").rglob("*")) if (tmp_path / "p").exists() else []
@@ -178,16 +178,16 @@ def test_tuned_set_runs_beside_paper(tmp_path, monkeypatch):
 
 
 def test_fls_share_section_is_run_and_rendered(tmp_path, monkeypatch):
-    # benchmarks.fls_share (issue 13, item 4) is run by `puma560 paper` and
+    # benchmarks.paper.fls_share (issue 13, item 4) is run by `puma560 paper` and
     # rendered from fls_share.json; a stand-in module checks the wiring without its runs.
     import sys
     import types
 
     calls = []
-    fake = types.ModuleType("puma560.benchmarks.fls_share")
+    fake = types.ModuleType("puma560.benchmarks.paper.fls_share")
     fake.run_fls_share = lambda **kw: calls.append(kw) or {"meta": kw, "rows": [{"x": 1.5}]}
     fake.render_fls_share = lambda data: ["## FLS share (stand-in)", "", f"rows {len(data['rows'])}"]
-    monkeypatch.setitem(sys.modules, "puma560.benchmarks.fls_share", fake)
+    monkeypatch.setitem(sys.modules, "puma560.benchmarks.paper.fls_share", fake)
     paper.run_paper(tmp_path, duration=0.05, policies=["ctc"], params_sets=["paper"], workers=1, progress=False,
                     figures=False, actuator_modes=["puma"])
     assert calls == [{"duration": 0.05, "seed": 0, "workers": 1, "progress": False}]
@@ -201,7 +201,7 @@ def test_fls_share_section_is_run_and_rendered(tmp_path, monkeypatch):
 
 
 def test_report_renders_the_loop_mechanism_section(paper_run, tmp_path):
-    # a 2 s run skips the loop mechanism (benchmarks.mechanism.min_duration_s) with a note;
+    # a 2 s run skips the loop mechanism (benchmarks.paper.mechanism.min_duration_s) with a note;
     # given a "loop" entry in mechanism.json the report renders its section.
     import importlib.util
     from pathlib import Path

@@ -24,9 +24,9 @@ def test_search_ranges_contain_the_paper_values(name):
 
 
 def test_k_o_range_contains_the_design_rule_well_above_33():
-    # benchmarks/mechanism.py, Section 5: K_o = K_o,design / g_min (Table I K_o = 5): 33.3 at
+    # benchmarks/paper/mechanism.py, Section 5: K_o = K_o,design / g_min (Table I K_o = 5): 33.3 at
     # g = 0.15 (71), 50 at the suite's g_min = 0.1; (40) needs lambda_min(K_o) > 1/2.
-    from puma560.benchmarks.mechanism import design_rule_k_o
+    from puma560.benchmarks.paper.mechanism import design_rule_k_o
 
     table_i = {"K_o": 5.0}
     for name in ("fismc_do", "afismc_do"):

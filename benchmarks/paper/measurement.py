@@ -63,8 +63,8 @@ def run_measurement_job(job: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``{"env_id", "env_kwargs", "policy", "params", "velocity", "seed", "duration",
     "trace", ...}`` -> the row (metrics + the job's labels) and, with ``trace``, the window of
     true and estimated velocity."""
-    from .executor import RunSpec, run_one
-    from .metrics import episode_metrics, velocity_rmse
+    from ..executor import RunSpec, run_one
+    from ..metrics import episode_metrics, velocity_rmse
 
     result = run_one(RunSpec(env_id=job["env_id"], env_kwargs=job["env_kwargs"], policy=job["policy"],
                              params=job["params"], policy_kwargs={"velocity": job["velocity"]}, seed=job["seed"],
@@ -87,7 +87,7 @@ def run_measurement_job(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run(jobs: list[dict[str, Any]], workers: int) -> list[dict[str, Any]]:
-    from .executor import Executor
+    from ..executor import Executor
 
     return Executor(workers if len(jobs) > 1 else 1).map(run_measurement_job, jobs)
 
@@ -126,7 +126,7 @@ def run_measurement(*, duration: float = 40.0, seed: int = 0, workers: int = 1, 
     """
     from puma560 import controllers
 
-    from .paper_jobs import CONTROLLERS, SCENARIOS
+    from .jobs import CONTROLLERS, SCENARIOS
 
     policies = list(policies or CONTROLLERS)
     sets = [ps for ps in params_sets if ps != "tuned" or controllers.TUNED_PARAMS_PATH.exists()]
@@ -213,7 +213,7 @@ def draw_measurement_figure(data: dict[str, Any], path: str | Path) -> Path | No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io import atomic_savefig
+    from ..io import atomic_savefig
 
     first = next(iter(traces.values()))
     n = len(first["qd_true"][0])

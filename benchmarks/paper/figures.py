@@ -47,7 +47,7 @@ def _color(policy: str, rl_policies: list[str]) -> str | None:
 
 
 def _save(fig, path: Path) -> None:
-    from .io import atomic_savefig
+    from ..io import atomic_savefig
 
     atomic_savefig(fig, path, dpi=110)
 

@@ -2,8 +2,8 @@
 (:func:`run_job`) and their run on the benchmarks' executor (:func:`_run_jobs`).
 
 One module below :mod:`benchmarks.paper` (which builds the job lists and writes the outputs)
-and the report sections that run jobs of their own (:mod:`benchmarks.mechanism`,
-:mod:`benchmarks.measurement`), so that none of them imports another.
+and the report sections that run jobs of their own (:mod:`benchmarks.paper.mechanism`,
+:mod:`benchmarks.paper.measurement`), so that none of them imports another.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .metrics import STABILITY_FIELDS
+from ..metrics import STABILITY_FIELDS
 
 __all__ = ["SCENARIOS", "CONTROLLERS", "FIGURE_POLICIES", "TRACE_SIGNALS", "SWEEP_EFFECTIVENESS", "ACTUATOR_MODES",
            "lumped_disturbance", "tuned_entry", "job_spec", "run_job"]
@@ -33,7 +33,7 @@ SWEEP_EFFECTIVENESS = (1.0, 0.5, 0.3, 0.15)
 #: (10x the PUMA's rated torques; the paper has no input limits) and the rated torques.
 ACTUATOR_MODES = ("generous", "puma")
 def _paper_data() -> dict[str, Any]:
-    return json.loads((Path(__file__).with_name("paper_data.json")).read_text())
+    return json.loads((Path(__file__).resolve().parent.parent.joinpath("paper_data.json")).read_text())
 
 
 def _jsonable_params(policy: Any) -> dict[str, Any]:
@@ -85,8 +85,8 @@ def job_spec(job: dict[str, Any]):
     """The run of a job (:class:`benchmarks.executor.RunSpec`): its env (``env_kwargs``'
     ``action_limits`` is the actuator mode), its policy with the parameter-set entry it loads
     (:func:`tuned_entry`; RL policies: their weights) and its ``overrides`` on top."""
-    from .executor import RunSpec
-    from .policies import is_controller
+    from ..executor import RunSpec
+    from ..policies import is_controller
 
     kwargs = dict(job.get("env_kwargs") or {})
     mode = kwargs.pop("action_limits", None)
@@ -102,9 +102,9 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     replaced in the set, ``"trace_signals"``: the controller signals kept in the trace, default
     :data:`TRACE_SIGNALS`) -> ``{"row", "trace"}``.  The env and the policy are those of
     :func:`job_spec`."""
-    from .evaluate import evaluate
-    from .executor import build_env, build_policy
-    from .metrics import episode_metrics
+    from ..evaluate import evaluate
+    from ..executor import build_env, build_policy
+    from ..metrics import episode_metrics
 
     spec = job_spec(job)
     params = job["params"]
@@ -157,7 +157,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
 def _run_jobs(jobs: list[dict[str, Any]], *, workers: int, progress: bool) -> list[dict[str, Any]]:
     """Run jobs on the benchmarks' executor (:class:`benchmarks.executor.Executor`, in
     ``workers`` processes when > 1), results in job order."""
-    from .executor import Executor
+    from ..executor import Executor
 
     if workers <= 1 or len(jobs) <= 1:
         return Executor(1).map(run_job, [{**job, "progress": progress} for job in jobs])

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from .formatting import fmt
+from ..formatting import fmt
 
 __all__ = ["evaluate_claims", "render_report", "write_report", "fmt", "DISPLAY"]
 
@@ -516,15 +516,15 @@ def render_report(rows: list[dict], meta: dict, mechanism: dict, paper_data: dic
         L += list(render_fls_share(fls))
         L.append("")
     # -- issue 17: the optimal-control bound (benchmarks/bound.py), rows matched by env, limits, duration
-    from .bound import render_bound_section
+    from ..bound import render_bound_section
 
     L += render_bound_section(all_rows)
     # -- issue 15: held-out validation of the tuned sets (the committed benchmarks/validation_summary.json)
-    from .validate import render_validation_section
+    from ..validate import render_validation_section
 
     L += render_validation_section(all_rows)
 
-    # -- Beyond the paper: measurement (benchmarks.measurement; measurement.json) --
+    # -- Beyond the paper: measurement (benchmarks.paper.measurement; measurement.json) --
     if measurement:
         from .measurement import render_measurement
 
@@ -569,7 +569,7 @@ def render_report(rows: list[dict], meta: dict, mechanism: dict, paper_data: dic
 
 def write_report(out_dir: str | Path) -> Path:
     """Read ``metrics.json``, ``run.json`` and ``mechanism.json`` of ``out_dir`` and write ``report.md``."""
-    from .io import atomic_write_text
+    from ..io import atomic_write_text
 
     out = Path(out_dir)
     rows = json.loads((out / "metrics.json").read_text())
@@ -577,8 +577,8 @@ def write_report(out_dir: str | Path) -> Path:
     mech = json.loads((out / "mechanism.json").read_text()) if (out / "mechanism.json").exists() else {}
     meta = {**meta, "_sections": {name: json.loads((out / f"{name}.json").read_text())
                                   for name in ("fls_share",) if (out / f"{name}.json").exists()}}
-    paper_data = json.loads(Path(__file__).with_name("paper_data.json").read_text())
-    meas_path = out / "measurement.json"  # the measurement section (benchmarks.measurement), if run
+    paper_data = json.loads(Path(__file__).resolve().parent.parent.joinpath("paper_data.json").read_text())
+    meas_path = out / "measurement.json"  # the measurement section (benchmarks.paper.measurement), if run
     meas = json.loads(meas_path.read_text()) if meas_path.exists() else None
     path = out / "report.md"
     atomic_write_text(path, render_report(rows, meta, mech, paper_data, measurement=meas))

@@ -26,7 +26,7 @@ computed, with these documented criteria:
 
 Example
 -------
->>> from puma560.benchmarks.fls_share import render_fls_share
+>>> from puma560.benchmarks.paper.fls_share import render_fls_share
 >>> lines = render_fls_share({"meta": {"duration": 1.0, "seed": 0}, "rows": []})
 >>> lines[0]
 '## What the FLS contributes (ablation under both FLS input readings)'
@@ -64,9 +64,9 @@ def _rms(x: np.ndarray) -> list[float]:
 def _job(args: tuple[str, str, str | None, float, int]) -> dict[str, Any]:
     """One episode of the ablation -> one row (JSON-able)."""
     policy, scenario, reading, duration, seed = args
-    from .evaluate import evaluate
-    from .executor import RunSpec, build_env, build_policy
-    from .metrics import episode_metrics
+    from ..evaluate import evaluate
+    from ..executor import RunSpec, build_env, build_policy
+    from ..metrics import episode_metrics
 
     spec = RunSpec(env_id=SCENARIOS[scenario], policy=policy, params="paper", duration=duration, seed=seed,
                    policy_kwargs={} if reading is None else {"fls_input_scaling": reading})
@@ -127,7 +127,7 @@ def run_fls_share(*, duration: float = 40.0, seed: int = 0, workers: int = 1, pr
         for policy in ABLATION:
             for reading in (None,) if policy == "ismc" else READINGS:
                 tasks.append((policy, scenario, reading, float(duration), int(seed)))
-    from .executor import Executor
+    from ..executor import Executor
 
     rows = Executor(workers, progress="fls share" if progress else False).map(_job, tasks)
     return {

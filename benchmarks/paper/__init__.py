@@ -22,13 +22,13 @@ Outputs in ``--out`` (default ``results/paper``), every file written atomically:
 * ``readme_table.md`` (the README's results table) and ``readme_results.json`` (its
   snapshot of the rows; :mod:`benchmarks.readme_results` copies it into the README);
 * ``mechanism.json``: the evidence runs for claims that fail (gain-fault sweep; under ``loop``
-  the loop-level mechanism of :mod:`benchmarks.mechanism`);
-* ``fls_share.json``: the FLS's share of AFISMC-DO's control (:mod:`benchmarks.fls_share`),
+  the loop-level mechanism of :mod:`benchmarks.paper.mechanism`);
+* ``fls_share.json``: the FLS's share of AFISMC-DO's control (:mod:`benchmarks.paper.fls_share`),
   rendered into the report;
-* ``measurement.json``: the section "Beyond the paper: measurement" (:mod:`benchmarks.measurement`;
+* ``measurement.json``: the section "Beyond the paper: measurement" (:mod:`benchmarks.paper.measurement`;
   skipped with ``--no-measurement``);
-* ``report.md`` (:mod:`benchmarks.report`) and ``figures/<params>/*.png``
-  (:mod:`benchmarks.figures`).
+* ``report.md`` (:mod:`benchmarks.paper.report`) and ``figures/<params>/*.png``
+  (:mod:`benchmarks.paper.figures`).
 
 The true lumped disturbance of Fig. 2 is ``Δ = δ + Ξ − Ŵᵀψ(Z)`` of (33) (``ζ + Ξ``), with
 ``δ + Ξ = M⁻¹(q)(friction_torque + disturbance_torque + fault_torque)`` (8): the
@@ -54,8 +54,8 @@ HELP = "Run the paper's comparison (Tables II-III, Figs. 2-8) on both scenarios 
 __all__ = ["SCENARIOS", "ACTUATOR_MODES", "STABILITY_FIELDS", "CONTROLLERS", "FIGURE_POLICIES", "run_paper", "run_job", "lumped_disturbance",
            "gain_fault_sweep", "add_arguments", "main"]
 
-from .metrics import STABILITY_FIELDS  # the stability test's fields of a row
-from .paper_jobs import (  # noqa: F401  (re-exported: the paper's public names)
+from ..metrics import STABILITY_FIELDS  # the stability test's fields of a row
+from .jobs import (  # noqa: F401  (re-exported: the paper's public names)
     ACTUATOR_MODES,
     CONTROLLERS,
     FIGURE_POLICIES,
@@ -93,7 +93,7 @@ def gain_fault_sweep(*, params: str, duration: float, seed: int, workers: int, p
     ``g``, that pole and the measured joint-2 RMSE after the onset, the max error and
     divergence.  A last run repeats the smallest ``g`` with ``K_o / g`` (the effective pole
     restored).  That the run then stays stable does not by itself make the slow observer the
-    mechanism: :mod:`benchmarks.mechanism` shows what ``K_o/g`` restores in the loop.
+    mechanism: :mod:`benchmarks.paper.mechanism` shows what ``K_o/g`` restores in the loop.
     """
     onset = round(0.75 * duration, 6)
     base = {"env_id": SCENARIOS["normal"], "policy": policy, "params": params, "seed": seed, "duration": duration,
@@ -183,7 +183,7 @@ def run_paper(out_dir: str | os.PathLike = "results/paper", **kwargs: Any) -> di
     process for the whole run (:func:`benchmarks.io.output_lock`): a second
     ``puma560 paper`` into the same folder is refused at once (exit 2).
     """
-    from . import io
+    from .. import io
 
     out = io.check_out_dir(out_dir)
     with io.output_lock(out):
@@ -241,8 +241,8 @@ def _run_paper(
     from puma560 import controllers
     from puma560 import envs
 
-    from . import io
-    from .policies import available_policies, check_policy_spec, is_factory_spec, rl_policy_names
+    from .. import io
+    from ..policies import available_policies, check_policy_spec, is_factory_spec, rl_policy_names
 
     t_start = time.perf_counter()
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not np.isfinite(duration) or duration <= 0:
@@ -324,7 +324,7 @@ def _run_paper(
                         if c["holds"] is not None)
             if needs:
                 mech[ps] = gain_fault_sweep(params=ps, duration=duration, seed=seed, workers=workers, progress=progress)
-        if "paper" in mech:  # the loop-level mechanism of Table I's divergence (benchmarks.mechanism)
+        if "paper" in mech:  # the loop-level mechanism of Table I's divergence (benchmarks.paper.mechanism)
             from .mechanism import min_duration_s, run_loop_mechanism
 
             if duration >= min_duration_s():
@@ -387,7 +387,7 @@ def _run_paper(
                 figure_files[name] = draw_all(out / "figures" / name, rows=mode_rows, traces=mode_traces, params=ps,
                                               paper_data=paper_data, mechanism=mech.get(ps) if mode == "generous" else None,
                                               rl_policies=rl_policies, actuator_limits=mode)
-    # -- Beyond the paper: measurement (benchmarks.measurement) --
+    # -- Beyond the paper: measurement (benchmarks.paper.measurement) --
     if measurement and controller_policies and active_sets:
         from .measurement import draw_measurement_figure, run_measurement
 
@@ -402,8 +402,8 @@ def _run_paper(
     trained = [p for p in rl_policies if not is_factory_spec(p)]  # factories have no training record
     meta["rl_training"] = _rl_training(trained)
     if figures and trained:
-        from .rl.curves import plot_training_curves
-        from .rl.policy import resolve_policy_path
+        from ..rl.curves import plot_training_curves
+        from ..rl.policy import resolve_policy_path
 
         jsons = [resolve_policy_path(p).with_suffix(".json") for p in trained]
         curve = plot_training_curves(jsons, out / "figures" / "rl_training_curves.png")
@@ -415,7 +415,7 @@ def _run_paper(
     extra_fields = [k for r in rows for k in r if k not in ROW_FIELDS]
     io.atomic_write_csv(out / "metrics.csv", rows, fieldnames=ROW_FIELDS + list(dict.fromkeys(extra_fields)))
     io.atomic_write_json(out / "mechanism.json", mech)
-    from .readme_results import render_table, snapshot
+    from ..readme_results import render_table, snapshot
 
     io.atomic_write_json(out / "readme_results.json", snapshot(rows))  # the README's table: see readme_results
     io.atomic_write_text(out / "readme_table.md", render_table(snapshot(rows), paper_data) + "\n")
@@ -432,7 +432,7 @@ def _rl_training(rl_policies: list[str]) -> dict[str, dict[str, Any]]:
     """Training cost of each RL policy, from its NAME.json (algo, timesteps, wall time, steps/s)."""
     if not rl_policies:
         return {}
-    from .rl.policy import resolve_policy_path
+    from ..rl.policy import resolve_policy_path
 
     out = {}
     for name in rl_policies:
@@ -457,15 +457,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "torques, the paper's setting), puma (the rated torques) (default: both)")
     parser.add_argument("--workers", type=int, default=None, help="parallel processes (default: min(2, CPUs))")
     parser.add_argument("--no-figures", action="store_true", help="skip the figures")
-    from .cli import add_progress_argument
+    from ..cli import add_progress_argument
 
     add_progress_argument(parser, default=True)
     parser.add_argument("--no-measurement", action="store_true",
-                        help="skip the section 'Beyond the paper: measurement' (benchmarks.measurement)")
+                        help="skip the section 'Beyond the paper: measurement' (benchmarks.paper.measurement)")
 
 
 def main(args: argparse.Namespace) -> int:
-    from . import io
+    from .. import io
 
     io.check_out_dir(args.out)  # first: a bad --out is reported before anything else
     policies = _parse_list(args.policies, None, "--policies")  # checked by run_paper (specs too)

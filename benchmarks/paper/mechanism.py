@@ -405,7 +405,7 @@ def _identity_run(params: str, *, seed: int, duration: float = 3.0, g: float = 0
     """A short full-precision closed loop (gain fault on actuator 2 at ``onset``) for (PI)."""
     from puma560 import controllers
 
-    from .evaluate import evaluate, make_env
+    from ..evaluate import evaluate, make_env
 
     env = make_env("Puma560-v0", {"faults": [{"type": "gain", "joint": 2, "value": g, "onset": onset}]},
                    duration=duration)
@@ -438,7 +438,7 @@ def run_loop_mechanism(*, duration: float, seed: int, workers: int = 1, progress
                        counter_tests: bool = True) -> dict[str, Any]:
     """Evidence for the loop mechanism (module docstring); a JSON-able dict.
 
-    Runs (through :func:`benchmarks.paper.run_job`): AFISMC-DO with ``params`` under a gain
+    Runs (through :func:`benchmarks.paper.jobs.run_job`): AFISMC-DO with ``params`` under a gain
     fault on actuator 2 from ``0.75 duration`` for each ``g`` of ``effectiveness`` (default
     :data:`benchmarks.paper.SWEEP_EFFECTIVENESS`), the counter-tests at the smallest g
     (``K_o/g`` and ``μ1 × MU1_COUNTER_FACTOR``; with ``counter_tests``), and, with ``evidence``, the evidence rows:
@@ -449,7 +449,7 @@ def run_loop_mechanism(*, duration: float, seed: int, workers: int = 1, progress
     the divergence (or the end), and the describing-function poles at the measured σ
     amplitude and mean ``k_s``.
     """
-    from .paper_jobs import SCENARIOS, SWEEP_EFFECTIVENESS, _run_jobs
+    from .jobs import SCENARIOS, SWEEP_EFFECTIVENESS, _run_jobs
 
     effectiveness = tuple(SWEEP_EFFECTIVENESS if effectiveness is None else effectiveness)
     p = _params(params)
@@ -473,7 +473,7 @@ def run_loop_mechanism(*, duration: float, seed: int, workers: int = 1, progress
     rule = design_rule_k_o(0.15, p)
     ev_cases = []
     if evidence:
-        from .paper_jobs import _paper_data
+        from .jobs import _paper_data
 
         onsets = [float(o) for o in _paper_data()["fault_onsets_s"] if o < duration]
         for mode in ("generous", "puma"):
@@ -549,14 +549,14 @@ ACCEPTANCE_RMSE_RAD = 0.01
 
 
 def _c(z) -> str:
-    from .formatting import fmt
+    from ..formatting import fmt
 
     re, im = z
     return fmt(re, 3) if abs(im) < 1e-9 else f"{fmt(re, 3)} ± {fmt(abs(im), 3)}j"
 
 
 def _peaks(m: dict) -> str:
-    from .formatting import fmt
+    from ..formatting import fmt
 
     return " and ".join(fmt(f, 3) for f, _ in (m.get("fft_peaks") or [])) or "—"
 
@@ -568,7 +568,7 @@ def _agree(rows: list[dict], key: str) -> tuple[int, int]:
 
 def render_loop_mechanism(mech: dict) -> list[str]:
     """Markdown lines of the loop-mechanism section; every verdict is computed from ``mech``."""
-    from .formatting import fmt
+    from ..formatting import fmt
 
     if not mech or not mech.get("rows"):
         return []
