@@ -59,6 +59,7 @@ from .jobs import (  # noqa: F401  (re-exported: the paper's public names)
     ACTUATOR_MODES,
     CONTROLLERS,
     FIGURE_POLICIES,
+    PAPER_DATA_PATH,
     _jsonable_params,
     lumped_disturbance,
     _paper_data,

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..metrics import STABILITY_FIELDS
 
-__all__ = ["SCENARIOS", "CONTROLLERS", "FIGURE_POLICIES", "TRACE_SIGNALS", "SWEEP_EFFECTIVENESS", "ACTUATOR_MODES",
+__all__ = ["SCENARIOS", "CONTROLLERS", "FIGURE_POLICIES", "TRACE_SIGNALS", "SWEEP_EFFECTIVENESS", "ACTUATOR_MODES", "PAPER_DATA_PATH",
            "lumped_disturbance", "tuned_entry", "job_spec", "run_job"]
 
 #: scenario -> env id
@@ -32,8 +32,12 @@ SWEEP_EFFECTIVENESS = (1.0, 0.5, 0.3, 0.15)
 #: The actuator modes of the comparison (the env's ``action_limits``): the paper's setting
 #: (10x the PUMA's rated torques; the paper has no input limits) and the rated torques.
 ACTUATOR_MODES = ("generous", "puma")
+#: The paper's printed numbers (Tables I-III, the fault onsets): ``benchmarks/paper_data.json``.
+PAPER_DATA_PATH = Path(__file__).resolve().parent.parent / "paper_data.json"
+
+
 def _paper_data() -> dict[str, Any]:
-    return json.loads((Path(__file__).resolve().parent.parent.joinpath("paper_data.json")).read_text())
+    return json.loads(PAPER_DATA_PATH.read_text())
 
 
 def _jsonable_params(policy: Any) -> dict[str, Any]:

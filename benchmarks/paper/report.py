@@ -577,7 +577,9 @@ def write_report(out_dir: str | Path) -> Path:
     mech = json.loads((out / "mechanism.json").read_text()) if (out / "mechanism.json").exists() else {}
     meta = {**meta, "_sections": {name: json.loads((out / f"{name}.json").read_text())
                                   for name in ("fls_share",) if (out / f"{name}.json").exists()}}
-    paper_data = json.loads(Path(__file__).resolve().parent.parent.joinpath("paper_data.json").read_text())
+    from .jobs import PAPER_DATA_PATH
+
+    paper_data = json.loads(PAPER_DATA_PATH.read_text())
     meas_path = out / "measurement.json"  # the measurement section (benchmarks.paper.measurement), if run
     meas = json.loads(meas_path.read_text()) if meas_path.exists() else None
     path = out / "report.md"

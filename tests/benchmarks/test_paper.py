@@ -104,13 +104,13 @@ def test_report_tables_come_from_metrics_json(paper_run, tmp_path):
     new = report.write_report(tmp_path).read_text()
     assert "| CTC | 0.7654 | 0.3088 | 2.48 |" in new
     claims = {c["id"]: c for c in report.evaluate_claims(rows, json.loads(
-        (paper.Path(paper.__file__).with_name("paper_data.json")).read_text()), params="paper")}
+        paper.PAPER_DATA_PATH.read_text()), params="paper")}
     assert claims["ctc_degrades"]["holds"] is True  # 0.59 rad vs a few mrad in normal operation
 
 
 def test_claim_criteria_on_the_papers_own_numbers():
     # Fed the paper's printed Tables II-III, every claim must hold (the criteria encode the paper's claims).
-    data = json.loads((paper.Path(paper.__file__).with_name("paper_data.json")).read_text())
+    data = json.loads(paper.PAPER_DATA_PATH.read_text())
     rows = []
     for scen, key in (("normal", "table_ii_normal_rmse"), ("fault", "table_iii_fault_rmse")):
         for pol, rm in data[key].items():
