@@ -42,8 +42,9 @@ interruption loses only the items in flight.  ``ray``: the same functions as Ray
 ``ray.init(address)`` or a local Ray of ``workers`` CPUs (``pip install .[ray]``), with
 :data:`WORKER_ENV` as the runtime environment.
 
-Determinism: every result is a function of its item (spec) alone; with one BLAS thread in
-every worker the backends and worker counts give bit-identical results
+Determinism: every result is a function of its item (spec) alone (with ``batch="all"``, of
+its group, which depends on the specs and ``batch_size``, never on the workers); with one
+BLAS thread in every worker the backends and worker counts give bit-identical results
 (``tests/benchmarks/test_executor.py``).
 """
 
