@@ -7,7 +7,8 @@ import re
 import numpy as np
 import pytest
 
-from puma560.benchmarks import paper, report
+from puma560.benchmarks import paper
+from puma560.benchmarks.paper import report
 from puma560.benchmarks.cli import main as cli_main
 
 POLICIES = ["ctc", "pid", "nftsmc", "afismc_do", "ismc", "fismc", "fismc_do"]
@@ -103,13 +104,13 @@ def test_report_tables_come_from_metrics_json(paper_run, tmp_path):
     new = report.write_report(tmp_path).read_text()
     assert "| CTC | 0.7654 | 0.3088 | 2.48 |" in new
     claims = {c["id"]: c for c in report.evaluate_claims(rows, json.loads(
-        (paper.Path(paper.__file__).with_name("paper_data.json")).read_text()), params="paper")}
+        paper.PAPER_DATA_PATH.read_text()), params="paper")}
     assert claims["ctc_degrades"]["holds"] is True  # 0.59 rad vs a few mrad in normal operation
 
 
 def test_claim_criteria_on_the_papers_own_numbers():
     # Fed the paper's printed Tables II-III, every claim must hold (the criteria encode the paper's claims).
-    data = json.loads((paper.Path(paper.__file__).with_name("paper_data.json")).read_text())
+    data = json.loads(paper.PAPER_DATA_PATH.read_text())
     rows = []
     for scen, key in (("normal", "table_ii_normal_rmse"), ("fault", "table_iii_fault_rmse")):
         for pol, rm in data[key].items():
@@ -125,13 +126,12 @@ def test_claim_criteria_on_the_papers_own_numbers():
 
 
 def test_interrupted_run_leaves_no_partial_files(tmp_path, monkeypatch):
-    import puma560.benchmarks.figures
-    from puma560 import benchmarks
+    from puma560.benchmarks.paper import figures
 
     def boom(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(benchmarks.figures, "draw_all", boom)
+    monkeypatch.setattr(figures, "draw_all", boom)
     with pytest.raises(KeyboardInterrupt):
         paper.run_paper(tmp_path / "p", duration=0.05, policies=["ctc"], workers=1, progress=False)
     left = list((tmp_path / "p").rglob("*")) if (tmp_path / "p").exists() else []
@@ -178,16 +178,16 @@ def test_tuned_set_runs_beside_paper(tmp_path, monkeypatch):
 
 
 def test_fls_share_section_is_run_and_rendered(tmp_path, monkeypatch):
-    # benchmarks.fls_share (issue 13, item 4) is run by `puma560 paper` and
+    # benchmarks.paper.fls_share (issue 13, item 4) is run by `puma560 paper` and
     # rendered from fls_share.json; a stand-in module checks the wiring without its runs.
     import sys
     import types
 
     calls = []
-    fake = types.ModuleType("puma560.benchmarks.fls_share")
+    fake = types.ModuleType("puma560.benchmarks.paper.fls_share")
     fake.run_fls_share = lambda **kw: calls.append(kw) or {"meta": kw, "rows": [{"x": 1.5}]}
     fake.render_fls_share = lambda data: ["## FLS share (stand-in)", "", f"rows {len(data['rows'])}"]
-    monkeypatch.setitem(sys.modules, "puma560.benchmarks.fls_share", fake)
+    monkeypatch.setitem(sys.modules, "puma560.benchmarks.paper.fls_share", fake)
     paper.run_paper(tmp_path, duration=0.05, policies=["ctc"], params_sets=["paper"], workers=1, progress=False,
                     figures=False, actuator_modes=["puma"])
     assert calls == [{"duration": 0.05, "seed": 0, "workers": 1, "progress": False}]
@@ -201,7 +201,7 @@ def test_fls_share_section_is_run_and_rendered(tmp_path, monkeypatch):
 
 
 def test_report_renders_the_loop_mechanism_section(paper_run, tmp_path):
-    # a 2 s run skips the loop mechanism (benchmarks.mechanism.min_duration_s) with a note;
+    # a 2 s run skips the loop mechanism (benchmarks.paper.mechanism.min_duration_s) with a note;
     # given a "loop" entry in mechanism.json the report renders its section.
     import importlib.util
     from pathlib import Path

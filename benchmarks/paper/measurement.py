@@ -63,18 +63,12 @@ def run_measurement_job(job: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``{"env_id", "env_kwargs", "policy", "params", "velocity", "seed", "duration",
     "trace", ...}`` -> the row (metrics + the job's labels) and, with ``trace``, the window of
     true and estimated velocity."""
-    from puma560 import envs  # noqa: F401  (registers the ids)
+    from ..executor import RunSpec, run_one
+    from ..metrics import episode_metrics, velocity_rmse
 
-    from .evaluate import evaluate, make_env
-    from .metrics import episode_metrics, velocity_rmse
-    from .policies import load_policy
-
-    env = make_env(job["env_id"], job["env_kwargs"], duration=job["duration"])
-    try:
-        policy = load_policy(job["policy"], env, params=job["params"], policy_kwargs={"velocity": job["velocity"]})
-        result = evaluate(policy, env, seed=job["seed"], record=False, policy_name=job["policy"])
-    finally:
-        env.close()
+    result = run_one(RunSpec(env_id=job["env_id"], env_kwargs=job["env_kwargs"], policy=job["policy"],
+                             params=job["params"], policy_kwargs={"velocity": job["velocity"]}, seed=job["seed"],
+                             duration=job["duration"]))
     m = episode_metrics(result)
     v = velocity_rmse(result)
     row = {key: job[key] for key in ("config", "scenario", "env_id", "env_kwargs", "policy", "params", "velocity",
@@ -93,13 +87,9 @@ def run_measurement_job(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run(jobs: list[dict[str, Any]], workers: int) -> list[dict[str, Any]]:
-    if workers <= 1 or len(jobs) <= 1:
-        return [run_measurement_job(j) for j in jobs]
-    import concurrent.futures as cf
-    import multiprocessing as mp
+    from ..executor import Executor
 
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        return list(pool.map(run_measurement_job, jobs))
+    return Executor(workers if len(jobs) > 1 else 1).map(run_measurement_job, jobs)
 
 
 def _worst(row: dict[str, Any] | None) -> float | None:
@@ -136,7 +126,7 @@ def run_measurement(*, duration: float = 40.0, seed: int = 0, workers: int = 1, 
     """
     from puma560 import controllers
 
-    from .paper_jobs import CONTROLLERS, SCENARIOS
+    from .jobs import CONTROLLERS, SCENARIOS
 
     policies = list(policies or CONTROLLERS)
     sets = [ps for ps in params_sets if ps != "tuned" or controllers.TUNED_PARAMS_PATH.exists()]
@@ -223,7 +213,7 @@ def draw_measurement_figure(data: dict[str, Any], path: str | Path) -> Path | No
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .io import atomic_savefig
+    from ..io import atomic_savefig
 
     first = next(iter(traces.values()))
     n = len(first["qd_true"][0])

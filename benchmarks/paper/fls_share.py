@@ -26,7 +26,7 @@ computed, with these documented criteria:
 
 Example
 -------
->>> from puma560.benchmarks.fls_share import render_fls_share
+>>> from puma560.benchmarks.paper.fls_share import render_fls_share
 >>> lines = render_fls_share({"meta": {"duration": 1.0, "seed": 0}, "rows": []})
 >>> lines[0]
 '## What the FLS contributes (ablation under both FLS input readings)'
@@ -34,8 +34,6 @@ Example
 
 from __future__ import annotations
 
-import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -66,16 +64,15 @@ def _rms(x: np.ndarray) -> list[float]:
 def _job(args: tuple[str, str, str | None, float, int]) -> dict[str, Any]:
     """One episode of the ablation -> one row (JSON-able)."""
     policy, scenario, reading, duration, seed = args
-    from puma560 import controllers
-    from puma560 import envs  # noqa: F401  (registers the ids)
+    from ..evaluate import evaluate
+    from ..executor import RunSpec, build_env, build_policy
+    from ..metrics import episode_metrics
 
-    from .evaluate import evaluate, make_env
-    from .metrics import episode_metrics
-
-    env = make_env(SCENARIOS[scenario], {}, duration=duration)
+    spec = RunSpec(env_id=SCENARIOS[scenario], policy=policy, params="paper", duration=duration, seed=seed,
+                   policy_kwargs={} if reading is None else {"fls_input_scaling": reading})
+    env = build_env(spec)
     try:
-        kw = {} if reading is None else {"fls_input_scaling": reading}
-        c = controllers.make_controller(policy, env, params="paper", **kw)
+        c = build_policy(spec, env)
         result = evaluate(c, env, seed=seed, record=True, policy_name=policy)
     finally:
         env.close()
@@ -130,21 +127,9 @@ def run_fls_share(*, duration: float = 40.0, seed: int = 0, workers: int = 1, pr
         for policy in ABLATION:
             for reading in (None,) if policy == "ismc" else READINGS:
                 tasks.append((policy, scenario, reading, float(duration), int(seed)))
-    from tqdm import tqdm
+    from ..executor import Executor
 
-    bar = tqdm(total=len(tasks), desc="fls share", unit="run", disable=not progress)
-    if workers == 1:
-        rows = []
-        for t in tasks:
-            rows.append(_job(t))
-            bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            rows = []
-            for row in pool.map(_job, tasks):
-                rows.append(row)
-                bar.update(1)
-    bar.close()
+    rows = Executor(workers, progress="fls share" if progress else False).map(_job, tasks)
     return {
         "meta": {"duration": float(duration), "seed": int(seed), "params": "paper", "controllers": list(ABLATION),
                  "readings": list(READINGS), "scenarios": dict(SCENARIOS)},

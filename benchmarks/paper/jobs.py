@@ -1,9 +1,9 @@
 """The jobs of ``puma560 paper``: its scenarios, controllers and actuator modes, one episode
-(:func:`run_job`) and the paper's process pool (:func:`_run_jobs`).
+(:func:`run_job`) and their run on the benchmarks' executor (:func:`_run_jobs`).
 
 One module below :mod:`benchmarks.paper` (which builds the job lists and writes the outputs)
-and the report sections that run jobs of their own (:mod:`benchmarks.mechanism`,
-:mod:`benchmarks.measurement`), so that none of them imports another.
+and the report sections that run jobs of their own (:mod:`benchmarks.paper.mechanism`,
+:mod:`benchmarks.paper.measurement`), so that none of them imports another.
 """
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from .metrics import STABILITY_FIELDS
+from ..metrics import STABILITY_FIELDS
 
-__all__ = ["SCENARIOS", "CONTROLLERS", "FIGURE_POLICIES", "TRACE_SIGNALS", "SWEEP_EFFECTIVENESS", "ACTUATOR_MODES",
-           "lumped_disturbance", "tuned_entry", "run_job"]
+__all__ = ["SCENARIOS", "CONTROLLERS", "FIGURE_POLICIES", "TRACE_SIGNALS", "SWEEP_EFFECTIVENESS", "ACTUATOR_MODES", "PAPER_DATA_PATH",
+           "lumped_disturbance", "tuned_entry", "job_spec", "run_job"]
 
 #: scenario -> env id
 SCENARIOS = {"normal": "Puma560-v0", "fault": "Puma560Fault-v0"}
@@ -32,8 +32,12 @@ SWEEP_EFFECTIVENESS = (1.0, 0.5, 0.3, 0.15)
 #: The actuator modes of the comparison (the env's ``action_limits``): the paper's setting
 #: (10x the PUMA's rated torques; the paper has no input limits) and the rated torques.
 ACTUATOR_MODES = ("generous", "puma")
+#: The paper's printed numbers (Tables I-III, the fault onsets): ``benchmarks/paper_data.json``.
+PAPER_DATA_PATH = Path(__file__).resolve().parent.parent / "paper_data.json"
+
+
 def _paper_data() -> dict[str, Any]:
-    return json.loads((Path(__file__).with_name("paper_data.json")).read_text())
+    return json.loads(PAPER_DATA_PATH.read_text())
 
 
 def _jsonable_params(policy: Any) -> dict[str, Any]:
@@ -81,29 +85,41 @@ def tuned_entry(params: Any, mode: str, policy: str) -> Any:
     return "tuned_puma" if policy in (table.get("tuned_puma") or {}) else params
 
 
+def job_spec(job: dict[str, Any]):
+    """The run of a job (:class:`benchmarks.executor.RunSpec`): its env (``env_kwargs``'
+    ``action_limits`` is the actuator mode), its policy with the parameter-set entry it loads
+    (:func:`tuned_entry`; RL policies: their weights) and its ``overrides`` on top."""
+    from ..executor import RunSpec
+    from ..policies import is_controller
+
+    kwargs = dict(job.get("env_kwargs") or {})
+    mode = kwargs.pop("action_limits", None)
+    entry = tuned_entry(job["params"], mode or "generous", job["policy"])
+    return RunSpec(env_id=job["env_id"], env_kwargs=kwargs, actuator_mode=mode, policy=job["policy"],
+                   params=entry if is_controller(job["policy"]) else "paper",
+                   policy_kwargs=job.get("overrides") or {}, seed=job["seed"], duration=job["duration"])
+
+
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
     """One episode: ``{"scenario", "env_id", "env_kwargs", "policy", "params", "seed", "duration",
-    "trace", "progress", "position", "fault_onsets"}`` (optional ``"overrides"``, ``"trace_signals"``:
-    the controller signals kept in the trace, default :data:`TRACE_SIGNALS`) -> ``{"row", "trace"}``."""
-    from puma560 import envs  # noqa: F401  (registers the ids)
+    "trace", "progress", "position", "fault_onsets"}`` (optional ``"overrides"``: parameter values
+    replaced in the set, ``"trace_signals"``: the controller signals kept in the trace, default
+    :data:`TRACE_SIGNALS`) -> ``{"row", "trace"}``.  The env and the policy are those of
+    :func:`job_spec`."""
+    from ..evaluate import evaluate
+    from ..executor import build_env, build_policy
+    from ..metrics import episode_metrics
 
-    from .evaluate import evaluate, make_env
-    from .metrics import episode_metrics
-    from .policies import is_controller, load_policy
-
-    env = make_env(job["env_id"], job.get("env_kwargs") or {}, duration=job["duration"])
+    spec = job_spec(job)
+    params = job["params"]
+    entry = tuned_entry(params, (job.get("env_kwargs") or {}).get("action_limits", "generous"), job["policy"])
+    env = build_env(spec)
     try:
-        params = job["params"]
-        entry = tuned_entry(params, (job.get("env_kwargs") or {}).get("action_limits", "generous"), job["policy"])
-        policy = load_policy(job["policy"], env, params=entry if is_controller(job["policy"]) else "paper")
-        if job.get("overrides"):  # sensitivity runs: the set's values with some replaced
-            from puma560 import controllers
-
-            policy = controllers.make_controller(job["policy"], env, **{**_jsonable_params(policy), **job["overrides"]})
+        policy = build_policy(spec, env)
         progress = job.get("progress", False)
         if isinstance(progress, dict):
             progress = {**progress, "desc": f"{job['policy']}|{params}|{job['scenario']}"}
-        result = evaluate(policy, env, seed=job["seed"], record=True, progress=progress, policy_name=job["policy"])
+        result = evaluate(policy, env, seed=spec.seed, record=True, progress=progress, policy_name=job["policy"])
     finally:
         env.close()
     m = episode_metrics(result, fault_onsets=job.get("fault_onsets"))
@@ -143,34 +159,24 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _run_jobs(jobs: list[dict[str, Any]], *, workers: int, progress: bool) -> list[dict[str, Any]]:
-    """Run jobs (in ``workers`` processes when > 1), results in job order."""
-    if workers <= 1 or len(jobs) <= 1:
-        out = []
-        for job in jobs:
-            out.append(run_job({**job, "progress": progress}))
-        return out
-    import concurrent.futures as cf
-    import multiprocessing as mp
+    """Run jobs on the benchmarks' executor (:class:`benchmarks.executor.Executor`, in
+    ``workers`` processes when > 1), results in job order."""
+    from ..executor import Executor
 
+    if workers <= 1 or len(jobs) <= 1:
+        return Executor(1).map(run_job, [{**job, "progress": progress} for job in jobs])
     from tqdm import tqdm
 
-    ctx = mp.get_context("spawn")  # MuJoCo/GL state must not be forked
-    results: list[dict[str, Any] | None] = [None] * len(jobs)
-    with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(run_job, {**job, "progress": {"position": 1 + i % workers} if progress else False}): i
-                   for i, job in enumerate(jobs)}
-        bar = tqdm(total=len(jobs), desc="paper runs", unit="run", disable=not progress)
-        try:
-            for fut in cf.as_completed(futures):
-                i = futures[fut]
-                results[i] = fut.result()
-                job = jobs[i]
-                bar.set_postfix_str(f"{job['policy']}|{job['params']}|{job['scenario']} {results[i]['row']['wall_s']:.1f}s")
-                bar.update(1)
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
-        finally:
-            bar.close()
-    return results  # type: ignore[return-value]
+    bar = tqdm(total=len(jobs), desc="paper runs", unit="run", disable=not progress)
+
+    def done(i: int, result: dict[str, Any]) -> None:
+        job = jobs[i]
+        bar.set_postfix_str(f"{job['policy']}|{job['params']}|{job['scenario']} {result['row']['wall_s']:.1f}s")
+        bar.update(1)
+
+    try:
+        return Executor(workers).map(
+            run_job, [{**job, "progress": {"position": 1 + i % workers} if progress else False}
+                      for i, job in enumerate(jobs)], on_result=done)
+    finally:
+        bar.close()
