@@ -31,6 +31,7 @@ import numpy as np
 from .effects import CMD, EXT, TAU, EffectTable, effect_step
 
 mj_step = mujoco.mj_step
+_NAN = math.nan
 from .reference import paper_reference
 
 __all__ = ["StepCore", "finish_step", "divergence_cause", "BAD_STATE_WARNINGS"]
@@ -92,6 +93,84 @@ def finish_step(qpos, qvel, omega, ref, t, eff, scale, lo, hi, vmax, rows, out):
         out[b, 2] = 1.0 if ok else 0.0
 
 
+def _work_size(B: int, n: int) -> int:
+    """The length of :class:`StepCore`'s ``work``: the arrays of :func:`_work_views`, then
+    ``limits`` (B, n) and ``eff_sub`` (B, 5, n) (see :func:`_effect_work`)."""
+    return 5 * B + 3 * n + 1 + 8 * B * n + 6 * B * n
+
+
+def _work_views(work, B, n):
+    """The arrays of :func:`finish_step` in the buffer ``work`` of :class:`StepCore`:
+    ``omega`` (B,), ``t_after`` (B,), ``out`` (B, 3), ``scale``, ``lo``, ``hi`` (n,),
+    ``vmax`` (1,), ``ref`` (B, 3, n), ``eff`` (B, 5, n) (also in compiled code)."""
+    o = 5 * B + 3 * n
+    return (work[0:B], work[B : 2 * B], work[2 * B : 5 * B].reshape((B, 3)), work[5 * B : 5 * B + n],
+            work[5 * B + n : 5 * B + 2 * n], work[5 * B + 2 * n : o], work[o : o + 1],
+            work[o + 1 : o + 1 + 3 * B * n].reshape((B, 3, n)), work[o + 1 + 3 * B * n : o + 1 + 8 * B * n].reshape((B, 5, n)))
+
+
+_work_views_jit = numba.njit(cache=True, nogil=True)(_work_views)
+_work_size_jit = numba.njit(cache=True, nogil=True)(_work_size)
+
+
+def _pack_table(table: EffectTable, n_envs: int) -> tuple[np.ndarray, np.ndarray]:
+    """The constant arrays of an effect table in two buffers (see :func:`_effect_work`):
+    ``ints`` = [E, P, len(aux), seg (B, 4), codes (E,)], ``floats`` = [params (E, P), aux]."""
+    E, P = table.params.shape
+    ints = np.concatenate([[E, P, len(table.aux)], table.seg.reshape(-1), table.codes]).astype(np.int64)
+    if table.seg.shape != (n_envs, 4):
+        raise ValueError(f"the effect table has {len(table.seg)} envs, the core {n_envs}")
+    floats = np.concatenate([table.params.reshape(-1), table.aux])
+    return ints, floats
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _effect_work(action, time, sub, t, qpos, qvel, qfrc, clipped, work, ints, floats, state):
+    """:func:`envs.effects.effect_step` with its arrays from :class:`StepCore`'s buffers:
+    ``work`` (``limits``; ``eff``, or ``eff_sub`` if ``sub``), the table packed by
+    :func:`_pack_table` and its ``state``.  ``action``: (B, n), or (n,) for B = 1;
+    ``time``: if not NaN, written into ``t[0]`` first (the single env's clock).  Returns
+    the least of ``clipped`` (-1: an action was not finite)."""
+    B, n = qpos.shape
+    if time == time:
+        t[0] = time
+    o = _work_size_jit(B, n) - 6 * B * n
+    limits = work[o : o + B * n].reshape((B, n))
+    if sub:
+        eff = work[o + B * n : o + 6 * B * n].reshape((B, 5, n))
+    else:
+        eff = _work_views_jit(work, B, n)[8]
+    E, P, m = ints[0], ints[1], ints[2]
+    seg = ints[3 : 3 + 4 * B].reshape((B, 4))
+    codes = ints[3 + 4 * B : 3 + 4 * B + E]
+    params = floats[: E * P].reshape((E, P))
+    aux = floats[E * P : E * P + m]
+    effect_step(np.ascontiguousarray(action).reshape((B, n)), limits, t, qpos, qvel, codes, params, state, seg, aux,
+                eff, qfrc, clipped)
+    least = clipped[0]
+    for b in range(1, B):
+        least = min(least, clipped[b])
+    return least
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _finish_work(time, qpos, qvel, work, rows, active):
+    """:func:`finish_step` with its arrays from :class:`StepCore`'s ``work``, into the flat
+    ``rows`` (B * 12 * n,); ``active`` (B * n,) bool: the fault profile (row 11) > 0;
+    ``time``: if not NaN, written into ``t_after[0]`` first (the single env's clock).
+    Returns env 0's sums ``(sum(e^2), sum(u^2 scale), ok)``."""
+    B, n = qpos.shape
+    omega, t, out, scale, lo, hi, vmax, ref, eff = _work_views_jit(work, B, n)
+    if time == time:
+        t[0] = time
+    r = rows.reshape((B, 12, n))
+    finish_step(qpos, qvel, omega, ref, t, eff, scale, lo, hi, vmax[0], r, out)
+    for b in range(B):
+        for i in range(n):
+            active[b * n + i] = r[b, 11, i] > 0.0
+    return out[0, 0], out[0, 1], out[0, 2]
+
+
 def divergence_cause(warnings: list[tuple[int, int, int]], clock: float, t: float, tolerance: float,
                      qpos: list[float], qvel: list[float], vmax: float, lo: list[float], hi: list[float]) -> str:
     """What the divergence test saw, in words (only called on a diverged step).
@@ -130,7 +209,10 @@ class StepCore:
     ``ref`` (B, 3, n), the reference; ``omega`` (B,), the frequency of (70) (NaN: a custom
     reference, written into ``ref`` by the caller); ``out`` (B, 3), :func:`finish_step`'s
     sums; ``limits`` (B, n), the action bounds.  ``table`` is the :class:`EffectTable` of the
-    B envs (None: the caller evaluates the effects itself, the Python path).
+    B envs (None: the caller evaluates the effects itself, the Python path).  All but ``t``
+    and ``clipped`` are views of one buffer, ``work``, and the table's constant arrays are
+    packed in two (:func:`_pack_table`): a compiled call then unboxes few arrays (numba's
+    cost per array argument, about 0.1 us, was a good part of a single env's step).
 
     :meth:`bind` gives the plant: (B, n) arrays ``qpos``, ``qvel``, ``qfrc`` (the
     generalised force the kernel writes, ``qfrc_applied``), and how a physics step of every
@@ -141,19 +223,22 @@ class StepCore:
                  scale: np.ndarray, lo: np.ndarray, hi: np.ndarray, divergence_velocity: float):
         B, n = int(n_envs), int(active_joints)
         self.n_envs, self.active_joints, self.n_substeps = B, n, int(n_substeps)
-        self.eff = np.zeros((B, 5, n))
-        self.eff_sub = np.zeros((B, 5, n))
+        # the arrays of the compiled calls live in one buffer, `work` (_work_views, then the
+        # limits and eff_sub): one array argument instead of nine
+        work = self.work = np.zeros(_work_size(B, n))
+        views = _work_views(work, B, n)
+        self.omega, self.t_after, self.out, self.scale, self.lo, self.hi, vmax, self.ref, self.eff = views
+        self.omega[:] = math.nan
+        self.scale[:] = np.asarray(scale, dtype=np.float64)
+        self.lo[:] = np.asarray(lo, dtype=np.float64)
+        self.hi[:] = np.asarray(hi, dtype=np.float64)
+        self.vmax = vmax[0] = float(divergence_velocity)
+        o = _work_size(B, n) - 6 * B * n
+        self.limits = work[o : o + B * n].reshape((B, n))
+        self.limits[:] = np.broadcast_to(np.asarray(action_limits, dtype=np.float64), (B, n))
+        self.eff_sub = work[o + B * n :].reshape((B, 5, n))
         self.t = np.zeros(B)
-        self.t_after = np.zeros(B)
         self.clipped = np.zeros(B, dtype=np.int64)
-        self.ref = np.zeros((B, 3, n))
-        self.omega = np.full(B, math.nan)
-        self.out = np.zeros((B, 3))
-        self.limits = np.array(np.broadcast_to(np.asarray(action_limits, dtype=np.float64), (B, n)))
-        self.scale = np.asarray(scale, dtype=np.float64)
-        self.lo = np.asarray(lo, dtype=np.float64)
-        self.hi = np.asarray(hi, dtype=np.float64)
-        self.vmax = float(divergence_velocity)
         self._table: EffectTable | None = None
         self.qpos = self.qvel = self.qfrc = None
         self.physics: Callable[[], None] | None = None
@@ -184,12 +269,14 @@ class StepCore:
         self._pack()
 
     def _pack(self) -> None:
-        # the kernels' arguments, packed once (a step then unpacks one tuple per call)
+        # the arguments of _effect_work, packed once (a step then unpacks one tuple per call);
+        # finish_args: finish_step's, for the vector env's finish()
         table = self._table if self._table is not None else _EMPTY
-        head = (self.limits, self.t, self.qpos, self.qvel, table.codes, table.params, table.state, table.seg,
-                table.aux)
-        self._effect_args = head + (self.eff, self.qfrc, self.clipped)
-        self._effect_args_sub = head + (self.eff_sub, self.qfrc, self.clipped)
+        if table is _EMPTY and self.n_envs != 1:
+            table = EffectTable([([], [], [])] * self.n_envs)
+        ints, floats = _pack_table(table, self.n_envs)
+        self._effect_args = (self.t, self.qpos, self.qvel, self.qfrc, self.clipped, self.work, ints, floats,
+                             table.state)
         self.finish_args = (self.qpos, self.qvel, self.omega, self.ref, self.t_after, self.eff, self.scale,
                             self.lo, self.hi, self.vmax)
 
@@ -203,7 +290,8 @@ class StepCore:
 
     def advance(self, action: np.ndarray, effects: Callable[[np.ndarray, np.ndarray], None] | None = None,
                 before: Callable[[], None] | None = None) -> bool:
-        """The physics of one control step of the B envs under ``action`` (B, n), N m.
+        """The physics of one control step of the B envs under ``action`` (B, n), N m
+        (B = 1: also (n,)).
 
         At each of the ``n_substeps`` physics steps: the clocks, the caller's ``before()``
         (the single env's payload schedule), the effects at the step's start
@@ -213,16 +301,21 @@ class StepCore:
         False, before any physics, if an action is not finite (``clipped`` reads -1 there).
         """
         d = self._data
-        if d is not None:
-            self.t[0] = d.time
-        if before is not None:
-            before()
-        if effects is None:
-            effect_step(action, *self._effect_args)
+        time = d.time if d is not None else _NAN
+        args = self._effect_args
+        if before is None and effects is None:  # the clock is set by the kernel
+            least = _effect_work(action, time, False, *args)
         else:
-            effects(action, self.eff)
-        clipped = self.clipped
-        if (clipped[0] if self.n_envs == 1 else clipped.min()) < 0:
+            if d is not None:
+                self.t[0] = time
+            if before is not None:
+                before()
+            if effects is None:
+                least = _effect_work(action, math.nan, False, *args)
+            else:
+                effects(action.reshape(self.n_envs, -1), self.eff)
+                least = self.clipped.min()
+        if least < 0:
             return False
         if d is not None:
             mj_step(self._model, d)
@@ -239,7 +332,7 @@ class StepCore:
                 if before is not None:
                     before()
                 if effects is None:
-                    effect_step(cmd, *self._effect_args_sub)
+                    _effect_work(cmd, math.nan, True, *args)
                 else:
                     effects(cmd, sub)
                 if d is not None:

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from .core import _EMPTY, BAD_STATE_WARNINGS, StepCore, divergence_cause, finish_step
+from .core import _EMPTY, BAD_STATE_WARNINGS, StepCore, _finish_work, divergence_cause, finish_step
 from .effects import (
     CMD,
     EXT,
@@ -45,6 +45,9 @@ GENEROUS_TORQUE_LIMITS.flags.writeable = False
 _FIELDS = ("q", "qd", "q_d", "qd_d", "qdd_d")
 
 _F64 = np.dtype(np.float64)
+_BOOL = np.dtype(np.bool_)
+_NDARRAY = np.ndarray
+_empty = np.empty  # the step's hot path: module globals, not attribute lookups
 
 
 def observation_slices(n: int) -> dict[str, slice]:
@@ -371,7 +374,9 @@ class Puma560Env(EffectHost, gym.Env):
         self._q_hi = (JOINT_LIMITS[:n, 1] + math.pi).tolist()
         self._lo, self._hi_q = np.array(self._q_lo), np.array(self._q_hi)
         self._obs_size = 5 * n
-        self._rows_shape = (1, 12, n)
+        self._rows_size = 12 * n
+        # the info rows in the flat rows of envs.core._finish_work (after q, qd, q_d, qd_d, qdd_d)
+        self._row_slices = tuple(slice(k * n, (k + 1) * n) for k in range(5, 12))
         self._divergence_reward = -self.tracking_weight * 10.0 * n
         self._time_tolerance = 0.5 * self.physics_dt
         self._bind_data()
@@ -419,13 +424,69 @@ class Puma560Env(EffectHost, gym.Env):
         return obs, info
 
     def step(self, action):
-        # The effects in one compiled call per physics step (envs.effects.effect_step), or
-        # by the Python loop where an effect is user-defined; then the observation, reward
-        # and info (_finish).  With a measurement model, _measured_step adds the readings.
-        out = self._step_impl(self, action)
-        if self._collect_frames and self._step_count % self.render_every == 0 and self._step_count < self.max_steps:
+        # The physics of the control period by the numeric core (envs.core.StepCore, B = 1):
+        # the effects of the table in one compiled call per physics step, or the Python
+        # path where an effect is user-defined, and the payload schedule between sub-steps;
+        # then the observation, reward and info, and the readings of the measurement
+        # model, if any.
+        if self._last_obs is None:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        if not (type(action) is _NDARRAY and action.shape == self._action_shape and action.dtype is _F64):
+            given, action = action, np.array(self._action_values(action))
+        else:
+            given = action
+        if not self._advance(action, self._slow_effects,
+                             self._due_payloads if self._payload_pending else None):
+            raise ValueError(f"action must be finite (N*m), got {given!r}")
+        k = self._step_count = self._step_count + 1
+        t = k * self.control_dt
+        # the observation, reward and info after the physics of step k (time t); the
+        # observation and info's arrays are views of one fresh buffer per step
+        rows = _empty(self._rows_size)
+        active = _empty(self.active_joints, _BOOL)
+        if self._custom_reference:
+            self._core.ref[0] = self._reference(t)
+        err2, cost, ok = _finish_work(t, self._qpos2, self._qvel2, self._work, rows, active)
+        diverged, cause = False, None
+        if not ok or k == 1 or abs(self.data.time - t) > self._time_tolerance:
+            # the bounds, the step-1 warning test or the clock: the full test decides
+            qpos, qvel = self._qpos.tolist(), self._qvel.tolist()
+            if self._diverged(qpos, qvel, t):
+                # the last finite observation and the error it shows, non-finite torques of
+                # the blow-up read 0 (StepCore.diverged_rows)
+                drows, out = self._core.diverged_rows(self._last_obs.reshape(1, -1))
+                err2, cost, _ = out[0].tolist()
+                rows = drows.reshape(-1)
+                active = rows[self._row_slices[-1]] > 0.0
+                diverged, cause = True, self._divergence_cause(qpos, qvel, t)
+        obs = self._last_obs = rows[: self._obs_size]
+        r_track = -self.tracking_weight * err2
+        r_torque = -self.torque_weight * cost
+        e, cmd, app, fault, fr, dist, prof = self._row_slices  # the info rows of finish_step
+        info = {
+            "t": t,
+            "tracking_error": rows[e],
+            "commanded_torque": rows[cmd],
+            "applied_torque": rows[app],
+            "fault_torque": rows[fault],
+            "friction_torque": rows[fr],
+            "disturbance_torque": rows[dist],
+            "fault_profile": rows[prof],
+            "fault_active": active,
+            "action_clipped": self._clipped.item(),
+            "diverged": diverged,
+            "divergence_cause": cause,
+            "reward_tracking": r_track,
+            "reward_torque": r_torque,
+        }
+        sensing = self._sensing_model
+        if sensing is not None:  # the readings, sampled at the start of the interval
+            obs = self._measure(sensing, obs, info, t - self.control_dt, diverged)
+        if self._collect_frames and k % self.render_every == 0 and k < self.max_steps:
             self._take_frame()
-        return out
+        if diverged:
+            return obs, self._divergence_reward, True, False, info
+        return obs, r_track + r_torque, False, k >= self.max_steps, info
 
     # ------------------------------------------------------------------ measurement
 
@@ -464,23 +525,6 @@ class Puma560Env(EffectHost, gym.Env):
             info["fault_active"] = profile > 0.0
         return measurement.observe(obs, info["t"], self.np_random, sensor, diverged=diverged)
 
-    def _step(self, action):
-        # The physics of the control period by the numeric core (envs.core.StepCore, B = 1):
-        # the effects of the table in one compiled call per physics step, or the Python
-        # path where an effect is user-defined, and the payload schedule between sub-steps;
-        # then the observation, reward and info (_finish).
-        if self._last_obs is None:
-            raise gym.error.ResetNeeded("call reset() before step()")
-        if not (type(action) is np.ndarray and action.shape == self._action_shape and action.dtype is _F64):
-            given, action = action, np.array(self._action_values(action))
-        else:
-            given = action
-        if not self._advance(action.reshape(1, -1), self._slow_effects,
-                             self._due_payloads if self._payload_pending else None):
-            raise ValueError(f"action must be finite (N*m), got {given!r}")
-        k = self._step_count = self._step_count + 1
-        return self._finish(k, k * self.control_dt)
-
     def _due_payloads(self) -> None:
         if self._payload_pending:
             self._apply_due_payloads(self._tbuf[0])
@@ -516,60 +560,6 @@ class Puma560Env(EffectHost, gym.Env):
             dd.torque(t, q, qd, ext)
         eff[0, TAU], eff[0, FRICTION], eff[0, EXT], eff[0, PROFILE] = tau, fr, ext, profile
         self._qfrc[:] = [a + b for a, b in zip(tau, ext)]
-
-    def _finish(self, k: int, t: float):
-        """Observation, reward and info after the physics of step ``k`` (time ``t``)."""
-        rows = np.empty(self._rows_shape)  # the observation and info's arrays: fresh per step
-        if self._custom_reference:
-            self._core.ref[0] = self._reference(t)
-        self._t_after[0] = t
-        out = self._fout
-        finish_step(*self._finish_args, rows, out)
-        err2, cost, ok = out[0].tolist()
-        if not ok or k == 1 or abs(self.data.time - t) > self._time_tolerance:
-            # the bounds, the step-1 warning test or the clock: the full test decides
-            qpos, qvel = self._qpos.tolist(), self._qvel.tolist()
-            if self._diverged(qpos, qvel, t):
-                return self._diverged_step(qpos, qvel, t)
-        r = rows[0]
-        obs = r[:5].reshape(self._obs_size)
-        self._last_obs = obs
-        r_track = -self.tracking_weight * err2
-        r_torque = -self.torque_weight * cost
-        info = self._step_info(r, t, False, None, r_track, r_torque)
-        return obs, r_track + r_torque, False, k >= self.max_steps, info
-
-    def _step_info(self, r, t: float, diverged: bool, cause, r_track: float, r_torque: float) -> dict:
-        """The ``info`` of a step from its row ``r`` of :func:`finish_step` (one layout for the
-        normal and the diverged step)."""
-        return {
-            "t": t,
-            "tracking_error": r[5],
-            "commanded_torque": r[6],
-            "applied_torque": r[7],
-            "fault_torque": r[8],
-            "friction_torque": r[9],
-            "disturbance_torque": r[10],
-            "fault_profile": r[11],
-            "fault_active": r[11] > 0.0,
-            "action_clipped": int(self._clipped[0]),
-            "diverged": diverged,
-            "divergence_cause": cause,
-            "reward_tracking": r_track,
-            "reward_torque": r_torque,
-        }
-
-    def _diverged_step(self, qpos_now: list[float], qvel_now: list[float], t: float):
-        """The result of a diverged step: the last finite observation and the error it
-        shows, non-finite torques of the blow-up read 0 (:meth:`StepCore.diverged_rows`)."""
-        rows, out = self._core.diverged_rows(self._last_obs.reshape(1, -1))
-        err2, cost, _ = out[0].tolist()
-        r = rows[0]
-        obs = r[:5].reshape(self._obs_size)
-        self._last_obs = obs
-        info = self._step_info(r, t, True, self._divergence_cause(qpos_now, qvel_now, t),
-                               -self.tracking_weight * err2, -self.torque_weight * cost)
-        return obs, self._divergence_reward, True, False, info
 
     def render(self):
         """``rgb_array``: the current frame; ``rgb_array_list``: the frames taken since the
@@ -706,7 +696,7 @@ class Puma560Env(EffectHost, gym.Env):
 
     #: Attributes derived from ``self.data`` and the effects, rebuilt after unpickling.
     _DERIVED = ("_qpos", "_qvel", "_qfrc", "_qpos2", "_qvel2", "_qfrc2", "_core", "_eff", "_tbuf", "_clipped",
-                "_step_impl", "_slow_effects", "_advance", "_t_after", "_finish_args", "_fout")
+                "_sensing_model", "_slow_effects", "_advance", "_work")
 
     def _bind_data(self) -> None:
         # The numeric core of one env (envs.core.StepCore, B = 1), on views into self.data
@@ -720,7 +710,7 @@ class Puma560Env(EffectHost, gym.Env):
                                      divergence_velocity=self.divergence_velocity)
         core.bind(self._qpos2, self._qvel2, self._qfrc2, model=m, data=d)
         self._eff, self._tbuf, self._clipped = core.eff, core.t, core.clipped
-        self._advance, self._t_after = core.advance, core.t_after
+        self._advance, self._work = core.advance, core.work
         self._on_effects_changed()
 
     @property
@@ -753,10 +743,8 @@ class Puma560Env(EffectHost, gym.Env):
         core.table = EffectTable([groups]) if kernel else None
         core.omega[0] = self._reference.omega if isinstance(self._reference, PaperReference) else math.nan
         self._custom_reference = not isinstance(self._reference, PaperReference)
-        self._finish_args, self._fout = core.finish_args, core.out
         self._slow_effects = None if kernel else self._effects
-        inner = type(self)._step
-        self._step_impl = inner if self._sensing() is None else _measured_step(inner)
+        self._sensing_model = self._sensing()  # the model step() applies (None: the exact state)
 
     def _on_payloads_changed(self) -> None:
         # Back to the nominal flange, and every installed payload queued again: the due
@@ -829,19 +817,6 @@ def open_viewer(model: mujoco.MjModel, data: mujoco.MjData):
     import mujoco.viewer
 
     return mujoco.viewer.launch_passive(model, data)
-
-
-def _measured_step(inner):
-    """``inner`` (the env's step) followed by the measurement model."""
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = inner(self, action)
-        t_faults = info["t"] - self.control_dt  # when the reading this step's action used was taken
-        obs = self._measure(self._sensing(), obs, info, t_faults, info["diverged"])
-        return obs, reward, terminated, truncated, info
-
-    step.inner = inner
-    return step
 
 
 def make_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Renderer:
