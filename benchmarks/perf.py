@@ -351,7 +351,7 @@ def measure(*, steps: int = 20000, repeats: int = 3, controllers_to_time=None, s
             c["batched_over_single"] <= 4.0 for c in result["predict"].values()),
     }
     if sweep:
-        result["targets"]["sweep 2 workers >= 1.7x one process"] = result["sweep"]["speedup"] >= 1.7
+        result["targets"]["sweep 2 workers >= 1.8x one process"] = result["sweep"]["speedup"] >= 1.8
     return result
 
 
