@@ -33,7 +33,7 @@ def sweep_throughput(*, policies: Sequence[str] = ("pid", "afismc_do"), n: int =
         ``env_steps`` (per sweep), ``*_steps_per_cpu_s`` and ``*_cpu_share`` (see
         :func:`_throughput`: a CPU share well below 1 means the cores were busy with other
         work, and the speed-up says little), ``load_average_1min`` (after the runs),
-        ``identical`` (the two sweeps' metrics are equal), ``target_1_7x_met`` (only
+        ``identical`` (the two sweeps' metrics are equal), ``target_1_8x_met`` (only
         meaningful with 2 workers on 2 idle cores).
     """
     workers = check_int((os.cpu_count() or 1) if workers is None else workers, "workers", lo=1)
@@ -57,5 +57,5 @@ def sweep_throughput(*, policies: Sequence[str] = ("pid", "afismc_do"), n: int =
             "single_steps_per_cpu_s": p1["steps_per_cpu_s"], "parallel_steps_per_cpu_s": pk["steps_per_cpu_s"],
             "single_cpu_share": p1["cpu_share"], "parallel_cpu_share": pk["cpu_share"],
             "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
-            "identical": identical, "target_1_7x_met": bool(sk / s1 >= 1.7)}
+            "identical": identical, "target_1_8x_met": bool(sk / s1 >= 1.8)}
 
