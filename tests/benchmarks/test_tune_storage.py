@@ -89,8 +89,11 @@ def test_two_workers_tune_one_study_in_a_shared_postgres_database(postgres_url):
         a = pool.apply_async(_worker, (postgres_url, 6))
         b = pool.apply_async(_worker, (postgres_url, 6))
         results = [a.get(timeout=300), b.get(timeout=300)]
-    study = optuna.load_study(study_name="ctc-generous", storage=postgres_url)
-    trials = study.get_trials(deepcopy=False)
+    store = optuna.storages.RDBStorage(postgres_url)
+    try:
+        trials = optuna.load_study(study_name="ctc-generous", storage=store).get_trials(deepcopy=False)
+    finally:
+        store.engine.dispose()  # close the pooled connections (psycopg warns at their collection)
     states = [t.state for t in trials]
     assert TrialState.FAIL not in states and TrialState.RUNNING not in states
     assert 6 <= len(trials) <= 7  # each worker stops once the study has 6 finished trials
