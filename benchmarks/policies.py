@@ -46,7 +46,7 @@ from pathlib import Path
 from typing import Any
 
 __all__ = ["POLICY_DIR", "available_policies", "rl_policy_names", "load_policy", "is_controller", "is_factory_spec",
-           "resolve_factory", "check_policy_spec", "add_policy_options", "policy_options", "kwargs_for"]
+           "resolve_factory", "check_policy_spec", "add_policy_options", "policy_options", "policy_run_args", "kwargs_for"]
 
 #: ``package.module:attr`` (dotted attribute allowed)
 _FACTORY = re.compile(r"^[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*$")
@@ -288,3 +288,9 @@ def policy_options(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
     if params not in ("paper", "tuned", "tuned_puma"):
         raise ValueError(f"--params must be 'paper', 'tuned' or 'tuned_puma', found {params!r}")
     return params, parse_policy_kwargs(getattr(args, "policy_kwargs", None))
+
+
+def policy_run_args(args: argparse.Namespace) -> dict[str, Any]:
+    """``{"params": ..., "policy_kwargs": ...}`` of :func:`policy_options`, as keywords of a job."""
+    params, kwargs = policy_options(args)
+    return {"params": params, "policy_kwargs": kwargs}

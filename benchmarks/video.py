@@ -847,14 +847,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_progress_argument(parser, default=True)
 
 
-def _policy_args(args: argparse.Namespace) -> dict[str, Any]:
-    from .policies import policy_options
-
-    params, kwargs = policy_options(args)
-    return {"params": params, "policy_kwargs": kwargs}
-
-
 def main(args: argparse.Namespace) -> int:
+    from .policies import policy_run_args
+
     try:
         env_kwargs = json.loads(args.env_kwargs)
     except json.JSONDecodeError as exc:
@@ -869,7 +864,7 @@ def main(args: argparse.Namespace) -> int:
     path = render_video(args.policies, env_id=args.env, env_kwargs=env_kwargs, duration=args.duration, fps=args.fps,
                         size=None if args.size is None else parse_size(args.size), out=args.out, seed=args.seed, progress=args.progress,
                         ghost=args.ghost, quality=args.quality, camera=args.camera, crf=args.crf,
-                        workers=args.workers, **_policy_args(args))
+                        workers=args.workers, **policy_run_args(args))
     meta = json.loads(path.with_name(path.name + ".json").read_text())
     tm = meta["timings"]
     import logging

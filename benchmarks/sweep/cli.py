@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import os
-from typing import Any
 
 HELP = "Monte Carlo robustness sweep of policies over fault/disturbance scenarios (local pool or Ray)"
 
@@ -35,14 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_progress_argument(parser, default=True)
 
 
-def _policy_args(args: argparse.Namespace) -> dict[str, Any]:
-    from puma560.benchmarks.policies import policy_options
-
-    params, kwargs = policy_options(args)
-    return {"params": params, "policy_kwargs": kwargs}
-
-
 def main(args: argparse.Namespace) -> int:
+    from puma560.benchmarks.policies import policy_run_args
+
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     single = args.single_process_tasks
     if single is None:
@@ -53,7 +47,7 @@ def main(args: argparse.Namespace) -> int:
         summary = run_sweep(args.policies, args.n, out=args.out, scenarios=args.scenarios, duration=args.duration,
                             seed=args.seed, backend=args.backend, workers=workers, ray_address=args.ray_address,
                             single_process_tasks=single, progress=args.progress,
-                            success_rmse=args.success_rmse, **_policy_args(args))
+                            success_rmse=args.success_rmse, **policy_run_args(args))
     except KeyboardInterrupt:
         import sys
 
