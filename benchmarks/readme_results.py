@@ -125,7 +125,7 @@ def render_tuning(params: dict[str, Any], summary: dict[str, Any] | None) -> str
     and controller the paper and tuned objective, trial counts, wall time, the values) and of the
     held-out validation (``benchmarks/validation_summary.json``: success and r with intervals,
     the paired verdicts)."""
-    from .validate import _ci
+    from .validate import stats_table
 
     meta = params["_meta"]
     parts = [f"Tune: `{meta['sampler']}`, seed {meta['seed']}, {meta['trials']} trials per study, "
@@ -146,12 +146,8 @@ def render_tuning(params: dict[str, Any], summary: dict[str, Any] | None) -> str
     if summary:
         sm = summary["meta"]
         for mode, table in summary["stats"].items():
-            parts += [f"Held out, `{mode}` (`{sm['sets'][mode]}`), {sm['n_scenarios']} scenarios:", "",
-                      "| controller | success (stable) | mean r (rad) | median r (rad) | CVaR95 r (rad) |",
-                      "|---|---|---|---|---|"]
-            for name, st in table.items():
-                parts.append(f"| {name} | {_ci(st['success_rate'], pct=True)} | {_ci(st['rmse_mean'])} | "
-                             f"{_ci(st['rmse_median'])} | {_ci(st['rmse_cvar95'])} |")
+            parts += [f"Held out, `{mode}` (`{sm['sets'][mode]}`), {sm['n_scenarios']} scenarios:", ""]
+            parts += stats_table(table, success="success (stable)")
             wins = []
             for pr in summary["paired"][mode]:
                 v = pr["rmse"]["verdict"]

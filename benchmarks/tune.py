@@ -533,9 +533,10 @@ def tune(names: list[str], *, out: str | os.PathLike = "results/tune", storage: 
             "search_space": {k: list(v) for k, v in SEARCH_SPACE[name].items()}, "wall_s": s["wall_s"],
             "suite": [x["name"] for x in suite]}
     result["_meta"] = {**common, "sets": meta}
-    atomic_write_json(out / "pareto.json", pareto_points(summaries))
+    points = pareto_points(summaries)
+    atomic_write_json(out / "pareto.json", points)
     try:
-        pareto_figure(pareto_points(summaries), out / "pareto.png")
+        pareto_figure(points, out / "pareto.png")
     except Exception as exc:  # pragma: no cover - a figure must not lose a finished tune
         import logging
 

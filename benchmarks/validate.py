@@ -42,7 +42,7 @@ import numpy as np
 HELP = "run every controller's tuned sets on >= 200 held-out scenarios (both actuator modes); bootstrap CIs"
 
 __all__ = ["held_out_suite", "harder", "bootstrap_ci", "paired_verdict", "summarise", "validate",
-           "render_validation_section", "SUMMARY_PATH", "add_arguments", "main"]
+           "render_validation_section", "stats_table", "SUMMARY_PATH", "add_arguments", "main"]
 
 #: The committed summary that ``puma560 paper`` renders.
 SUMMARY_PATH = Path(__file__).resolve().parent / "validation_summary.json"
@@ -271,6 +271,16 @@ def _ci(x: list[float], digits: int = 4, pct: bool = False) -> str:
     return f"{x[0]:.{digits}f} [{x[1]:.{digits}f}, {x[2]:.{digits}f}]"
 
 
+def stats_table(table: dict[str, dict[str, Any]], success: str = "success") -> list[str]:
+    """The markdown table of one mode's statistics (success rate, mean, median and CVaR95 of r,
+    each with its interval); ``success`` is the header of the success column."""
+    L = [f"| controller | {success} | mean r (rad) | median r (rad) | CVaR95 r (rad) |", "|---|---|---|---|---|"]
+    for name, s in table.items():
+        L.append(f"| {name} | {_ci(s['success_rate'], pct=True)} | {_ci(s['rmse_mean'])} | "
+                 f"{_ci(s['rmse_median'])} | {_ci(s['rmse_cvar95'])} |")
+    return L
+
+
 def render_validation_section(rows: list[dict] | None = None, summary: dict | None = None) -> list[str]:
     """The report's section "Held-out validation of the tuned sets" from the committed summary
     (:data:`SUMMARY_PATH`), and the ordering on the paper's two scenarios from ``rows`` (the
@@ -291,11 +301,7 @@ def render_validation_section(rows: list[dict] | None = None, summary: dict | No
     for mode, table in summary["stats"].items():
         L.append(f"### actuator limits = `{mode}` (set `{m['sets'][mode]}`)")
         L.append("")
-        L.append("| controller | success | mean r (rad) | median r (rad) | CVaR95 r (rad) |")
-        L.append("|---|---|---|---|---|")
-        for name, s in table.items():
-            L.append(f"| {name} | {_ci(s['success_rate'], pct=True)} | {_ci(s['rmse_mean'])} | "
-                     f"{_ci(s['rmse_median'])} | {_ci(s['rmse_cvar95'])} |")
+        L += stats_table(table)
         L.append("")
         wins = [p for p in summary["paired"][mode] if p["rmse"]["verdict"] != "no difference shown"]
         ties = [p for p in summary["paired"][mode] if p["rmse"]["verdict"] == "no difference shown"]
