@@ -34,7 +34,7 @@ mj_step = mujoco.mj_step
 _NAN = math.nan
 from .reference import paper_reference
 
-__all__ = ["StepCore", "finish_step", "divergence_cause", "BAD_STATE_WARNINGS"]
+__all__ = ["StepCore", "finish_step", "divergence_cause", "torque_array", "BAD_STATE_WARNINGS"]
 
 #: MuJoCo warnings on which mj_step resets the data (an unstable simulation)
 BAD_STATE_WARNINGS = tuple(
@@ -197,6 +197,23 @@ def divergence_cause(warnings: list[tuple[int, int, int]], clock: float, t: floa
         if not lo[i] < x < hi[i]:
             return f"joint {i + 1} at {x:.6g} rad, more than pi past its limit"
     return "diverged"
+
+
+def torque_array(value, shape: tuple[int, ...], name: str, count) -> np.ndarray:
+    """``value`` as a float64 array of ``shape`` (torques, N m), or ValueError naming ``name``.
+
+    Real numbers only: no strings, booleans, complex numbers or objects (an int beyond the
+    float64 range makes an object array).  ``count`` is how the message states the size
+    (``3`` for one env's action, ``(B, 3)`` for a vector env's actions)."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError, OverflowError):
+        arr = None
+    if arr is None or arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be {count} real numbers (N*m) within the float64 range, got {value!r}")
+    if arr.shape != shape:
+        raise ValueError(f"Action dimension mismatch. Expected {shape}, found {arr.shape}")
+    return arr.astype(np.float64)
 
 
 class StepCore:

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from .core import _EMPTY, BAD_STATE_WARNINGS, StepCore, _finish_work, divergence_cause, finish_step
+from .core import _EMPTY, BAD_STATE_WARNINGS, StepCore, _finish_work, divergence_cause, finish_step, torque_array
 from .effects import (
     CMD,
     EXT,
@@ -636,17 +636,7 @@ class Puma560Env(EffectHost, gym.Env):
     def _action_values(self, action) -> list[float]:
         """A non-ndarray (or mis-shaped) action as a list of ``n`` floats, or ValueError."""
         n = self.active_joints
-        try:
-            arr = np.asarray(action)
-        except (TypeError, ValueError, OverflowError):
-            arr = None
-        # real numbers only: no strings, booleans, complex numbers or objects (an int beyond
-        # the float64 range makes an object array)
-        if arr is None or arr.dtype.kind not in "iuf":
-            raise ValueError(f"action must be {n} real numbers (N*m) within the float64 range, got {action!r}")
-        if arr.shape != (n,):
-            raise ValueError(f"Action dimension mismatch. Expected ({n},), found {arr.shape}")
-        return arr.astype(np.float64).tolist()
+        return torque_array(action, (n,), "action", n).tolist()
 
     def _observation(self, t: float) -> np.ndarray:
         q_d, qd_d, qdd_d = self.reference(t)

@@ -30,7 +30,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .core import BAD_STATE_WARNINGS, StepCore, divergence_cause
+from .core import BAD_STATE_WARNINGS, StepCore, divergence_cause, torque_array
 from .effects import EffectTable
 from .host import EffectHost
 from .puma560_env import Puma560Env
@@ -314,15 +314,7 @@ class Puma560VectorEnv(VectorEnv):
         shape = (self.num_envs, self.active_joints)
         if type(actions) is np.ndarray and actions.dtype == np.float64 and actions.shape == shape:
             return actions
-        try:
-            arr = np.asarray(actions)
-        except (TypeError, ValueError, OverflowError):
-            arr = None
-        if arr is None or arr.dtype.kind not in "iuf":
-            raise ValueError(f"actions must be {shape} real numbers (N*m) within the float64 range, got {actions!r}")
-        if arr.shape != shape:
-            raise ValueError(f"Action dimension mismatch. Expected {shape}, found {arr.shape}")
-        return arr.astype(np.float64)
+        return torque_array(actions, shape, "actions", shape)
 
     def _reset_envs(self, ids: np.ndarray, seeds: list[int | None]):
         """Reset the sub-envs ``ids`` as ``Puma560Env.reset`` does (the same draws, in the same
